@@ -12,7 +12,7 @@ import pytest
 from tuners.cli import main
 from tuners.experiments.leaderboard import aggregate, rank_trajectory
 from tuners.experiments.protocol import PAPER_BUDGET, budget_options
-from tuners.experiments.report import PAPER_TABLES, _fmt
+from tuners.experiments.report import PAPER_TABLES, _fmt, build_tables, conclusions, transfer_divergences
 
 
 def test_budget_options_spend_the_paper_budget() -> None:
@@ -56,6 +56,8 @@ def test_reproduce_quick_writes_every_table_and_figure_and_resumes(
     for m, v in means.items():
         assert {r["method"]: r for r in rep["tables"]["spiral"]["rows"]}[m]["mean"] == pytest.approx(v)
     assert "What held and what did not" in md and "HELD" in md
+    assert rep["n_planned"] == 12 and "Runs finished: 12 of 12." in md
+    assert "Table 5 (robustness): spiral-tuned parameters keep tracking complex helical" in md
     before = {p.name: p.read_text() for p in (out / "runs").glob("*.json")}
     capsys.readouterr()
     assert main(args) == 0  # resume: nothing to run, same results
@@ -95,3 +97,28 @@ def test_rank_trajectory_marks_clear_losers_against_the_leader() -> None:
     agg = aggregate({"t1": rows, "t2": rank_trajectory({"a": [3.0, 3.1], "b": [1.0, 1.1], "c": [2.0, 2.2]})})
     assert [r["method"] for r in agg] == ["b", "a", "c"]  # mean ranks 1.5, 2, 2.5
     assert [r["mean_rank"] for r in agg] == [1.5, 2.0, 2.5] and agg[0]["wins"] == 1
+
+
+def _run(tuner: str, traj: str, seed: int, best: float, transfer: float | None = None, crashed: bool = False) -> dict:
+    r: dict = {"spec": {"tuner": tuner, "trajectory": traj, "seed": seed}, "best_fitness": best}
+    if transfer is not None:
+        r["transfer"] = {"complex_helical": {"fitness": transfer, "crashed": crashed}}
+    return r
+
+
+def test_conclusions_check_each_claim_against_the_numbers() -> None:
+    runs = [_run("coop-pso", "spiral", s, 30.0 + s, 50.0 + s) for s in range(3)]
+    runs += [_run("ga", "spiral", s, 40.0 + s, 60.0 + s, crashed=(s == 1)) for s in range(3)]
+    runs += [_run("pso", "spiral", s, 29.0 + s, 45.0 + s) for s in range(3)]
+    refs = {"manual_pid": {"spiral": {"fitness": 35.0, "crashed": False},
+                           "complex_helical": {"fitness": 1e6, "crashed": True}}}  # fmt: skip
+    assert transfer_divergences(runs) == {"coop-pso": [0, 3], "ga": [1, 3], "pso": [0, 3]}
+    concl = conclusions(build_tables(runs, refs))
+    text = "\n".join(concl)
+    assert "COOP-PSO mean 31.000 vs GA 41.000 -> lower mean HELD" in text
+    assert "vs PSO 30.000 -> lower mean DID NOT HOLD" in text
+    assert "all tuned MPC-PID means below the manual PID's 35.000 -> DID NOT HOLD" in text  # GA's 41 is above
+    rob = next(c for c in concl if c.startswith("Table 5 (robustness)"))
+    assert "8 of 9 parameter sets flew it without diverging (COOP-PSO 3/3, GA 2/3, PSO 3/3) -> DID NOT HOLD" in rob
+    assert "ours also diverged -> HELD" in rob
+    assert "Table 4 (composite): not enough runs yet." in text

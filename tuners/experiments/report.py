@@ -78,6 +78,19 @@ def samples_for(runs: list[dict[str, Any]], table: str) -> dict[str, list[float]
     return {m: v for m, v in out.items() if v}
 
 
+def transfer_divergences(runs: list[dict[str, Any]]) -> dict[str, list[int]]:
+    """Method -> ``[diverged, flown]``: how many spiral-tuned parameter sets diverged on complex helical."""
+    out: dict[str, list[int]] = {}
+    for r in runs:
+        t = r.get("transfer", {}).get("complex_helical")
+        if r["spec"]["trajectory"] != "spiral" or t is None or r["spec"]["tuner"] not in METHOD_ORDER:
+            continue
+        c = out.setdefault(r["spec"]["tuner"], [0, 0])
+        c[0] += bool(t.get("crashed"))
+        c[1] += 1
+    return out
+
+
 def _fmt(v: float | None, digits: int = 3) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "-"
@@ -99,6 +112,8 @@ def build_tables(runs: list[dict[str, Any]], refs: dict[str, Any]) -> dict[str, 
             entry["rows"] = [r.to_dict() for r in rows]
         else:
             entry["rows"] = []
+        if traj == "complex_helical":
+            entry["transfer_diverged"] = transfer_divergences(runs)
         entry["default_mpc_pid"] = refs.get("default_mpc_pid", {}).get(traj, {}).get("fitness")
         entry["manual_pid"] = pid
         entry["manual_pid_crashed"] = refs.get("manual_pid", {}).get(traj, {}).get("crashed")
@@ -130,6 +145,19 @@ def conclusions(tables: dict[str, Any]) -> list[str]:
                 f"best {_fmt(c['best'])} vs {_fmt(o['best'])} -> lower best {'HELD' if lower_best else 'DID NOT HOLD'}."
             )
         pid = tables[traj]["manual_pid"]
+        if traj == "complex_helical":
+            div = tables[traj].get("transfer_diverged", {})
+            n_div = sum(d for d, _ in div.values())
+            n_all = sum(n for _, n in div.values())
+            pid_failed = bool(tables[traj]["manual_pid_crashed"])
+            out.append(
+                f"Table 5 (robustness): spiral-tuned parameters keep tracking complex helical: {n_all - n_div} of "
+                f"{n_all} parameter sets flew it without diverging ("
+                + ", ".join(f"{m.upper()} {n - d}/{n}" for m, (d, n) in sorted(div.items()))
+                + f") -> {'HELD' if n_div == 0 else 'DID NOT HOLD'}. The paper's manual PID fails there (fitness "
+                f"1e6); ours {'also diverged' if pid_failed else f'did not fail (fitness {_fmt(pid)})'} -> "
+                f"{'HELD' if pid_failed else 'DID NOT HOLD'}."
+            )
         if pid is not None:
             beat = all(rows[m]["mean"] < pid for m in METHOD_ORDER if m in rows)
             out.append(
@@ -284,8 +312,13 @@ def write_report(directory: str | Path) -> Path:
                     header = ["table", "trajectory", *row]
                     w.writerow(header)
                 w.writerow([TABLE_NUMBER[traj], traj, *row.values()])
+    planned = (
+        int(settings.get("runs", 0))
+        * len(settings.get("tuners", METHOD_ORDER))
+        * len(settings.get("tuned_on", ("spiral", "composite")))
+    )
     report = {"settings": settings, "tables": tables, "conclusions": concl, "figures": figs, "n_runs": len(runs),
-              "references": refs}  # fmt: skip
+              "n_planned": planned, "references": refs}  # fmt: skip
     (root / "report.json").write_text(json.dumps(report, indent=2, default=float))
     md = ["# Reproduction of Tables 3-5 and Figs. 5-11", ""]
     cmds = settings.get("commands", [])
@@ -294,7 +327,13 @@ def write_report(directory: str | Path) -> Path:
     md += [
         f"Settings: {settings.get('runs', '?')} runs per method and trajectory, {settings.get('budget', '?')} flights "
         f"per run (every method the same), seeds {settings.get('seed0', 0)}..; flight settings "
-        f"{settings.get('flight') or 'defaults'}. Runs finished: {len(runs)}.",
+        f"{settings.get('flight') or 'defaults'}. Runs finished: {len(runs)}"
+        + (
+            f" of {planned} planned: **an interim report of a study still running**; every number states how "
+            "many runs it rests on."
+            if len(runs) < planned
+            else f" of {planned}."
+        ),
         "",
         "Fitness is eq. (35) sampled every 0.01 s (lower is better). p-values compare each method's sample with "
         "COOP-PSO's (two-sided): Student's two-sample t-test is the paper's test; Welch's t-test and Mann-Whitney U "
