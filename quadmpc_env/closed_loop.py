@@ -103,6 +103,41 @@ def initial_state(cfg: FloatArray, s: FloatArray) -> None:
 
 
 @kernel
+def start_flight(
+    cfg: FloatArray, record: bool, rec_state: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Per-flight buffers ``(s, U, att_ref, acc, rk_work)`` with ``s`` at the initial state (recorded as row 0)."""
+    s = np.empty(12)
+    initial_state(cfg, s)
+    if record:
+        rec_state[0] = s
+    return s, np.zeros(4), np.zeros(3), np.zeros(N_ACC), np.empty((5, 12))
+
+
+@kernel
+def record_step(
+    k: int,
+    n_steps: int,
+    s: FloatArray,
+    U: FloatArray,
+    att_ref: FloatArray,
+    rec_state: FloatArray,
+    rec_u: FloatArray,
+    rec_att: FloatArray,
+) -> None:
+    """Store control period k: its inputs and attitude references, and the state at ``t_k+1``.
+
+    The last period's inputs are repeated at row ``n_steps`` so every recorded array has ``n_steps + 1`` rows.
+    """
+    rec_u[k] = U
+    rec_att[k] = att_ref
+    rec_state[k + 1] = s
+    if k + 1 == n_steps:
+        rec_u[k + 1] = U
+        rec_att[k + 1] = att_ref
+
+
+@kernel
 def finish_step(
     k: int,
     s: FloatArray,
@@ -229,4 +264,6 @@ __all__ = [
     "finish_step",
     "horizons",
     "initial_state",
+    "record_step",
+    "start_flight",
 ]

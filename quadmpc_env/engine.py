@@ -15,7 +15,6 @@ from quadmpc_env._types import FloatArray
 from quadmpc_env.boxqp import solve_box_qp
 from quadmpc_env.closed_loop import (
     A_FALLBACKS,
-    N_ACC,
     N_RESULT,
     P_RXY,
     P_RZ,
@@ -25,7 +24,8 @@ from quadmpc_env.closed_loop import (
     finalize,
     finish_step,
     horizons,
-    initial_state,
+    record_step,
+    start_flight,
 )  # fmt: skip
 from quadmpc_env.config import C_DT, C_NSTEPS, C_UMAX
 from quadmpc_env.model import M_G, M_M
@@ -74,14 +74,7 @@ def simulate(
     fy, lby, uby, xy = vec[8], vec[9], vec[10], vec[11]
     qp_work = np.empty((2 * nc + 3, nc))
     qp_iwork = np.empty(2 * nc, dtype=np.int64)
-    rk_work = np.empty((5, 12))
-    acc = np.zeros(N_ACC)
-    s = np.empty(12)
-    U = np.zeros(4)
-    att = np.zeros(3)
-    initial_state(cfg, s)
-    if record:
-        rec_state[0] = s
+    s, U, att, acc, rk_work = start_flight(cfg, record, rec_state)
     rz = pv[P_RZ]
     rxy = pv[P_RXY]
     u1b = pv[P_U1B]
@@ -104,12 +97,7 @@ def simulate(
         )
         steps = k + 1
         if record:
-            rec_u[k] = U
-            rec_att[k] = att
-            rec_state[k + 1] = s
-            if k + 1 == n_steps:
-                rec_u[k + 1] = U
-                rec_att[k + 1] = att
+            record_step(k, n_steps, s, U, att, rec_state, rec_u, rec_att)
         if status != S_OK:
             break
     finalize(acc, status, steps, cfg, out)

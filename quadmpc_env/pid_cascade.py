@@ -52,7 +52,6 @@ import numpy as np
 from quadmpc_env._jit import kernel, parallel_kernel, prange
 from quadmpc_env._types import FloatArray
 from quadmpc_env.closed_loop import (
-    N_ACC,
     N_RESULT,
     P_KD_PHI,
     P_KD_PSI,
@@ -73,7 +72,8 @@ from quadmpc_env.closed_loop import (
     S_OK,
     finalize,
     finish_step,
-    initial_state,
+    record_step,
+    start_flight,
 )  # fmt: skip
 from quadmpc_env.config import C_DT, C_NSTEPS, C_UMAX, FlightConfig
 from quadmpc_env.errors import InvalidParameters
@@ -297,14 +297,7 @@ def simulate_cascade(
     pidc = np.zeros((3, N_PID_COEF))
     pids = np.zeros((3, N_PID_STATE))
     cascade_coefficients(pv, dt, outc, pidc)
-    rk_work = np.empty((5, 12))
-    acc = np.zeros(N_ACC)
-    s = np.empty(12)
-    U = np.zeros(4)
-    att = np.zeros(3)
-    initial_state(cfg, s)
-    if record:
-        rec_state[0] = s
+    s, U, att, acc, rk_work = start_flight(cfg, record, rec_state)
     status = S_OK
     steps = 0
     for k in range(n_steps):
@@ -312,12 +305,7 @@ def simulate_cascade(
         status = finish_step(k, s, u1, ux, uy, pv, mp, cfg, pidc, pids, ref_p[k + 1], rk_work, acc, U, att)
         steps = k + 1
         if record:
-            rec_u[k] = U
-            rec_att[k] = att
-            rec_state[k + 1] = s
-            if k + 1 == n_steps:
-                rec_u[k + 1] = U
-                rec_att[k + 1] = att
+            record_step(k, n_steps, s, U, att, rec_state, rec_u, rec_att)
         if status != S_OK:
             break
     finalize(acc, status, steps, cfg, out)
