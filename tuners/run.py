@@ -36,7 +36,7 @@ from tuners._checks import check_int, json_float
 from tuners.base import Tuner
 from tuners.errors import CheckpointMismatch, InvalidState, ProtocolError
 from tuners.executors import Executor, SerialExecutor
-from tuners.objective import Objective
+from tuners.objective import Evaluation, Objective
 
 CHECKPOINT_FORMAT = "quadmpc.tune-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -137,12 +137,21 @@ class TuneResult:
 
 
 @dataclass
-class _RunState:
+class RunState:
+    """The run loop's own state beside the tuner's: what a checkpoint's ``run`` entry holds.
+
+    Attributes:
+        evaluations: flights told. wall_time: seconds over all sessions. failure_count / failures:
+        evaluations that raised (the first ``MAX_FAILURES_KEPT`` messages). best_metrics: every metric of the
+        best flight so far. batches: told batches.
+    """
+
     evaluations: int = 0
     wall_time: float = 0.0
     failure_count: int = 0
     failures: list[dict[str, Any]] = field(default_factory=list)
     best_metrics: dict[str, Any] | None = None
+    batches: int = 0
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -151,10 +160,12 @@ class _RunState:
             "failure_count": self.failure_count,
             "failures": copy.deepcopy(self.failures),
             "best_metrics": copy.deepcopy(self.best_metrics),
+            "batches": self.batches,
         }
 
     @classmethod
-    def from_json(cls, d: Any) -> _RunState:
+    def from_json(cls, d: Any) -> RunState:
+        """Raises: InvalidState: ``d`` is not a run state."""
         if not isinstance(d, Mapping):
             raise InvalidState("malformed checkpoint: run must be a dict")
         try:
@@ -164,9 +175,59 @@ class _RunState:
                 failure_count=int(d["failure_count"]),
                 failures=list(d["failures"]),
                 best_metrics=None if d["best_metrics"] is None else dict(d["best_metrics"]),
+                batches=int(d.get("batches", 0)),  # absent in checkpoints written before it was counted
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise InvalidState(f"malformed checkpoint run state: {type(exc).__name__}: {exc}") from None
+
+
+def best_fitness(tuner: Tuner) -> float:
+    """The tuner's best fitness so far; inf before anything was told."""
+    try:
+        return tuner.best[1]
+    except ProtocolError:
+        return math.inf
+
+
+def run_batch(tuner: Tuner, run: RunState, budget: int, evaluate: Callable[[FloatArray], Evaluation]) -> int:
+    """One step of the run loop: ask (or re-ask the pending batch), evaluate, tell; update ``run``.
+
+    A batch that would pass ``budget`` is cut to its first ``budget - run.evaluations`` rows (a prefix, which
+    every tuner accepts). The metrics of a new best flight and the evaluations that raised go into ``run``.
+    :func:`tune` and the service's job loop both advance through this function, so a job gives exactly the
+    result ``tune`` gives. Returns the tuner's generation count before the batch.
+    """
+    batch = tuner.pending
+    X = tuner.ask() if batch is None else batch
+    k = min(len(X), budget - run.evaluations)
+    Xe = np.ascontiguousarray(X[:k])
+    gen_before = tuner.generation
+    best_before = best_fitness(tuner)
+    ev = evaluate(Xe)
+    tuner.tell(Xe, ev.fitness)
+    if best_fitness(tuner) < best_before and len(ev.metrics) == k:
+        run.best_metrics = copy.deepcopy(ev.metrics[int(np.argmin(ev.fitness))])
+    for row, msg in ev.errors:
+        run.failure_count += 1
+        if len(run.failures) < MAX_FAILURES_KEPT:
+            run.failures.append({"evaluation": run.evaluations + row, "error": msg})
+    run.evaluations += k
+    run.batches += 1
+    return gen_before
+
+
+def checkpoint_payload(
+    tuner: Tuner, run: RunState, budget: int, objective_desc: dict[str, Any] | None
+) -> dict[str, Any]:
+    """The checkpoint document (``format``, ``version``, ``budget``, ``objective``, ``run``, ``tuner``)."""
+    return {
+        "format": CHECKPOINT_FORMAT,
+        "version": CHECKPOINT_VERSION,
+        "budget": budget,
+        "objective": objective_desc,
+        "run": run.to_json(),
+        "tuner": tuner.state_dict(),
+    }
 
 
 def _describe(obj: object) -> dict[str, Any] | None:
@@ -211,7 +272,7 @@ def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     return data
 
 
-def _restore(path: Path, tuner: Tuner, budget: int, objective_desc: dict[str, Any] | None) -> _RunState:
+def _restore(path: Path, tuner: Tuner, budget: int, objective_desc: dict[str, Any] | None) -> RunState:
     data = read_checkpoint(path)
     problems = []
     if data.get("budget") != budget:
@@ -229,7 +290,7 @@ def _restore(path: Path, tuner: Tuner, budget: int, objective_desc: dict[str, An
             f"checkpoint {os.fspath(path)!r} belongs to another run (" + "; ".join(problems) + "); "
             "resume with the same settings, or start afresh without resume"
         )
-    run = _RunState.from_json(data.get("run"))
+    run = RunState.from_json(data.get("run"))
     tuner.load_state_dict(state)
     if run.evaluations != tuner.evaluations:
         raise InvalidState(f"malformed checkpoint: run has {run.evaluations} evaluations, tuner {tuner.evaluations}")
@@ -269,7 +330,7 @@ def tune(
     objective_desc = _describe(objective)
     own_executor = executor is None
     ex: Executor = SerialExecutor() if executor is None else executor
-    run = _RunState()
+    run = RunState()
     if resume and path is not None and path.exists():
         run = _restore(path, tuner, budget, objective_desc)
     elif tuner.evaluations:
@@ -279,21 +340,7 @@ def tune(
     start_evals = run.evaluations
     try:
         while run.evaluations < budget and not tuner.finished:
-            batch = tuner.pending
-            X = tuner.ask() if batch is None else batch
-            k = min(len(X), budget - run.evaluations)
-            Xe = np.ascontiguousarray(X[:k])
-            gen_before = tuner.generation
-            best_before = _best_fitness(tuner)
-            ev = ex.evaluate(objective, Xe)
-            tuner.tell(Xe, ev.fitness)
-            if _best_fitness(tuner) < best_before and len(ev.metrics) == k:
-                run.best_metrics = copy.deepcopy(ev.metrics[int(np.argmin(ev.fitness))])
-            for row, msg in ev.errors:
-                run.failure_count += 1
-                if len(run.failures) < MAX_FAILURES_KEPT:
-                    run.failures.append({"evaluation": run.evaluations + row, "error": msg})
-            run.evaluations += k
+            gen_before = run_batch(tuner, run, budget, lambda X: ex.evaluate(objective, X))
             run.wall_time = prior_wall + (time.perf_counter() - t0)
             if path is not None:
                 _write_checkpoint(path, tuner, run, budget, objective_desc)
@@ -304,25 +351,18 @@ def tune(
     finally:
         if own_executor:
             ex.close()
-    return _result(tuner, run, budget, objective_desc, ex)
-
-
-def _best_fitness(tuner: Tuner) -> float:
-    try:
-        return tuner.best[1]
-    except ProtocolError:
-        return math.inf
+    return tune_result(tuner, run, budget, objective_desc, ex.describe())
 
 
 def _progress(
-    tuner: Tuner, run: _RunState, budget: int, start: int, session: float, gen_before: int, done: bool
+    tuner: Tuner, run: RunState, budget: int, start: int, session: float, gen_before: int, done: bool
 ) -> Progress:
     return Progress(
         tuner=tuner.name,
         evaluations=run.evaluations,
         budget=budget,
         generation=tuner.generation,
-        best_fitness=_best_fitness(tuner),
+        best_fitness=best_fitness(tuner),
         wall_time=run.wall_time,
         session_evaluations=run.evaluations - start,
         session_time=session,
@@ -332,24 +372,21 @@ def _progress(
 
 
 def _write_checkpoint(
-    path: Path, tuner: Tuner, run: _RunState, budget: int, objective_desc: dict[str, Any] | None
+    path: Path, tuner: Tuner, run: RunState, budget: int, objective_desc: dict[str, Any] | None
 ) -> None:
-    write_json_atomic(
-        path,
-        {
-            "format": CHECKPOINT_FORMAT,
-            "version": CHECKPOINT_VERSION,
-            "budget": budget,
-            "objective": objective_desc,
-            "run": run.to_json(),
-            "tuner": tuner.state_dict(),
-        },
-    )
+    write_json_atomic(path, checkpoint_payload(tuner, run, budget, objective_desc))
 
 
-def _result(
-    tuner: Tuner, run: _RunState, budget: int, objective_desc: dict[str, Any] | None, ex: Executor
+def tune_result(
+    tuner: Tuner,
+    run: RunState,
+    budget: int,
+    objective_desc: dict[str, Any] | None,
+    executor_desc: dict[str, Any] | None,
+    *,
+    history: bool = True,
 ) -> TuneResult:
+    """The :class:`TuneResult` of a run (``history=False`` leaves the history empty, for the job store)."""
     vector, fitness = tuner.best
     params = decode(vector).to_dict() if tuner.dim == N_PARAMS else None
     return TuneResult(
@@ -363,14 +400,26 @@ def _result(
         best_fitness=float(fitness),
         best_params=params,
         best_metrics=copy.deepcopy(run.best_metrics),
-        history=tuner.history,
+        history=tuner.history if history else [],
         wall_time=run.wall_time,
         finished=tuner.finished,
         failure_count=run.failure_count,
         failures=copy.deepcopy(run.failures),
         objective=objective_desc,
-        executor=ex.describe(),
+        executor=executor_desc,
     )
 
 
-__all__ = ["Callback", "Progress", "TuneResult", "read_checkpoint", "tune", "write_json_atomic"]
+__all__ = [
+    "Callback",
+    "Progress",
+    "RunState",
+    "TuneResult",
+    "best_fitness",
+    "checkpoint_payload",
+    "read_checkpoint",
+    "run_batch",
+    "tune",
+    "tune_result",
+    "write_json_atomic",
+]

@@ -1,7 +1,7 @@
 """One job's run: rebuild the tuner (fresh or from the store's checkpoint), then ask, evaluate, tell, checkpoint.
 
-The loop is :func:`tuners.run.tune`'s, step for step, so that a job gives exactly the result ``tune`` gives
-for the same tuner, seed, objective and budget:
+Each batch goes through :func:`tuners.run.run_batch`, the step :func:`tuners.run.tune` takes, so that a job
+gives exactly the result ``tune`` gives for the same tuner, seed, objective and budget:
 
 * the budget counts flights; a batch that would pass it is cut to its first ``budget - evaluations`` rows,
   which are evaluated and told (a prefix), and the run ends there, or when the tuner is ``finished``;
@@ -19,24 +19,20 @@ after a restart are the ones an uninterrupted run would have asked for, and the 
 
 from __future__ import annotations
 
-import copy
 import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from quadmpc_env._types import FloatArray
-from quadmpc_env.params import N_PARAMS, decode
 from quadmpc_env.trajectories import Trajectory
 from tuners.base import Tuner
 from tuners.errors import InvalidState, ProtocolError
 from tuners.executors import Executor
 from tuners.objective import Evaluation, FlightObjective
 from tuners.registry import get_tuner_class, make_tuner
-from tuners.run import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, MAX_FAILURES_KEPT
+from tuners.run import CHECKPOINT_FORMAT, CHECKPOINT_VERSION, RunState, checkpoint_payload, run_batch, tune_result
 from tuners.service.store import JobStore, Lease
 
 #: The ``trajectory`` column of a job flown along user waypoints.
@@ -136,44 +132,6 @@ class JobObjective:
         return f"JobObjective(trajectory={self.trajectory!r}, duration={self.duration!r})"
 
 
-@dataclass
-class RunState:
-    """The run loop's own state, in the layout of ``tuners.run``'s checkpoints."""
-
-    evaluations: int = 0
-    wall_time: float = 0.0
-    failure_count: int = 0
-    failures: list[dict[str, Any]] | None = None
-    best_metrics: dict[str, Any] | None = None
-    batches: int = 0
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "evaluations": self.evaluations,
-            "wall_time": self.wall_time,
-            "failure_count": self.failure_count,
-            "failures": copy.deepcopy(self.failures or []),
-            "best_metrics": copy.deepcopy(self.best_metrics),
-            "batches": self.batches,
-        }
-
-    @classmethod
-    def from_json(cls, d: Any) -> RunState:
-        if not isinstance(d, Mapping):
-            raise InvalidState("malformed job checkpoint: run must be a dict")
-        try:
-            return cls(
-                evaluations=int(d["evaluations"]),
-                wall_time=float(d["wall_time"]),
-                failure_count=int(d["failure_count"]),
-                failures=list(d["failures"]),
-                best_metrics=None if d["best_metrics"] is None else dict(d["best_metrics"]),
-                batches=int(d.get("batches", 0)),
-            )
-        except (KeyError, TypeError, ValueError) as exc:
-            raise InvalidState(f"malformed job checkpoint: {type(exc).__name__}: {exc}") from None
-
-
 def best_of(tuner: Tuner) -> tuple[list[float] | None, float]:
     """``(best vector as a list, best fitness)``; ``(None, inf)`` before anything was told."""
     try:
@@ -206,29 +164,23 @@ def result_of(
     tuner: Tuner, run: RunState, spec: JobSpec, objective: JobObjective, executor: Executor
 ) -> dict[str, Any]:
     """The job's result: the fields of :class:`tuners.run.TuneResult` except ``history`` (its own table)."""
-    vector, fitness = tuner.best
+    out = tune_result(tuner, run, spec.budget, objective.describe(), executor.describe(), history=False).to_dict()
+    del out["history"]
+    return out
+
+
+def progress_of(tuner: Tuner, run: RunState, spec: JobSpec) -> dict[str, Any]:
+    """The job's progress row after a told batch (``best_fitness`` ``None`` before any)."""
+    vector, fitness = best_of(tuner)
     return {
-        "tuner": tuner.name,
-        "seed": tuner.seed,
-        "dim": tuner.dim,
-        "options": tuner.options,
-        "budget": spec.budget,
         "evaluations": run.evaluations,
-        "best_fitness": float(fitness),
-        "best_vector": [float(v) for v in vector],
-        "best_params": decode(vector).to_dict() if tuner.dim == N_PARAMS else None,
-        "best_metrics": copy.deepcopy(run.best_metrics),
+        "budget": spec.budget,
+        "generations": tuner.generation,
+        "batches": run.batches,
+        "best_fitness": fitness if math.isfinite(fitness) else None,
+        "best_vector": vector,
         "wall_time": run.wall_time,
-        "finished": tuner.finished,
-        "failure_count": run.failure_count,
-        "failures": copy.deepcopy(run.failures or []),
-        "objective": objective.describe(),
-        "executor": executor.describe(),
     }
-
-
-class StopRun(Exception):
-    """Raised inside the loop to leave it between batches (the worker was asked to stop)."""
 
 
 def run_job(
@@ -262,8 +214,6 @@ def run_job(
     spec = JobSpec.from_row(row)
     objective = spec.objective()
     tuner, run = restore(spec, row.get("checkpoint"))
-    if run.failures is None:
-        run.failures = []
     objective_desc = objective.describe()
     t0 = time.perf_counter()
     prior_wall = run.wall_time
@@ -274,49 +224,17 @@ def run_job(
                 return "lost"
             if should_stop():
                 return "released" if store.release(lease) else "lost"
-            batch = tuner.pending
-            X = tuner.ask() if batch is None else batch
-            k = min(len(X), spec.budget - run.evaluations)
-            Xe = np.ascontiguousarray(X[:k])
-            gen_before = tuner.generation
-            best_before = best_of(tuner)[1]
-            ev = executor.evaluate(objective, Xe)
-            tuner.tell(Xe, ev.fitness)
-            if best_of(tuner)[1] < best_before and len(ev.metrics) == k:
-                run.best_metrics = copy.deepcopy(ev.metrics[int(np.argmin(ev.fitness))])
-            for r, msg in ev.errors:
-                run.failure_count += 1
-                if len(run.failures) < MAX_FAILURES_KEPT:
-                    run.failures.append({"evaluation": run.evaluations + r, "error": msg})
-            run.evaluations += k
-            run.batches += 1
+            gen_before = run_batch(tuner, run, spec.budget, lambda X: executor.evaluate(objective, X))
             run.wall_time = prior_wall + (time.perf_counter() - t0)
             done = run.evaluations >= spec.budget or tuner.finished
-            vector, fitness = best_of(tuner)
             history = tuner.history
-            checkpoint = {
-                "format": CHECKPOINT_FORMAT,
-                "version": CHECKPOINT_VERSION,
-                "budget": spec.budget,
-                "objective": objective_desc,
-                "run": run.to_json(),
-                "tuner": tuner.state_dict(),
-            }
-            progress = {
-                "evaluations": run.evaluations,
-                "budget": spec.budget,
-                "generations": tuner.generation,
-                "batches": run.batches,
-                "best_fitness": fitness if math.isfinite(fitness) else None,
-                "best_vector": vector,
-                "wall_time": run.wall_time,
-            }
+            checkpoint = checkpoint_payload(tuner, run, spec.budget, objective_desc)
             result = result_of(tuner, run, spec, objective, executor) if done else None
             store.checkpoint(
                 lease,
                 lease_seconds,
                 checkpoint=checkpoint,
-                progress=progress,
+                progress=progress_of(tuner, run, spec),
                 new_history=history[gen_before:],
                 result=result,
             )
@@ -326,20 +244,11 @@ def run_job(
         if not finalized:  # resumed with nothing left to do: write the result now
             if best_of(tuner)[0] is None:
                 raise ProtocolError(f"tuner {spec.tuner!r} finished without asking for a single candidate")
-            vector, fitness = best_of(tuner)
             store.checkpoint(
                 lease,
                 lease_seconds,
                 checkpoint=dict(row.get("checkpoint") or {}),
-                progress={
-                    "evaluations": run.evaluations,
-                    "budget": spec.budget,
-                    "generations": tuner.generation,
-                    "batches": run.batches,
-                    "best_fitness": fitness,
-                    "best_vector": vector,
-                    "wall_time": run.wall_time,
-                },
+                progress=progress_of(tuner, run, spec),
                 new_history=[],
                 result=result_of(tuner, run, spec, objective, executor),
             )
@@ -352,8 +261,8 @@ __all__ = [
     "WAYPOINTS",
     "JobObjective",
     "JobSpec",
-    "RunState",
     "best_of",
+    "progress_of",
     "restore",
     "result_of",
     "run_job",
