@@ -12,7 +12,14 @@ import pytest
 from tuners.cli import main
 from tuners.experiments.leaderboard import aggregate, rank_trajectory
 from tuners.experiments.protocol import PAPER_BUDGET, budget_options
-from tuners.experiments.report import PAPER_TABLES, _fmt, build_tables, conclusions, transfer_divergences
+from tuners.experiments.report import (
+    PAPER_TABLES,
+    _fmt,
+    build_tables,
+    conclusions,
+    search_dynamics,
+    transfer_divergences,
+)
 
 
 def test_budget_options_spend_the_paper_budget() -> None:
@@ -57,6 +64,7 @@ def test_reproduce_quick_writes_every_table_and_figure_and_resumes(
         assert {r["method"]: r for r in rep["tables"]["spiral"]["rows"]}[m]["mean"] == pytest.approx(v)
     assert "What held and what did not" in md and "HELD" in md
     assert rep["n_planned"] == 12 and "Runs finished: 12 of 12." in md
+    assert "## Search dynamics" in md and rep["search_dynamics"]["composite"]["coop-pso"]["runs"] == 2
     assert "Table 5 (robustness): spiral-tuned parameters keep tracking complex helical" in md
     before = {p.name: p.read_text() for p in (out / "runs").glob("*.json")}
     capsys.readouterr()
@@ -122,3 +130,17 @@ def test_conclusions_check_each_claim_against_the_numbers() -> None:
     assert "8 of 9 parameter sets flew it without diverging (COOP-PSO 3/3, GA 2/3, PSO 3/3) -> DID NOT HOLD" in rob
     assert "ours also diverged -> HELD" in rob
     assert "Table 4 (composite): not enough runs yet." in text
+    assert "vs PSO 30.000 -> lower mean DID NOT HOLD; Student p" in text
+
+
+def test_search_dynamics_measures_late_gains_and_resets() -> None:
+    h1 = [{"evaluations": 50, "best_fitness": 20.0, "reset_mpc": False, "reset_pid": True},
+          {"evaluations": 250, "best_fitness": 12.0, "reset_mpc": True, "reset_pid": True},
+          {"evaluations": 1000, "best_fitness": 10.0, "reset_mpc": False, "reset_pid": False}]  # fmt: skip
+    h2 = [{"evaluations": 100, "best_fitness": 8.0}, {"evaluations": 1000, "best_fitness": 8.0}]
+    runs = [{"spec": {"tuner": "coop-pso", "trajectory": "spiral", "seed": 0}, "history": h1},
+            {"spec": {"tuner": "pso", "trajectory": "spiral", "seed": 0}, "history": h2}]  # fmt: skip
+    d = search_dynamics(runs, 1000)["spiral"]
+    assert d["coop-pso"]["late_gain_pct_median"] == pytest.approx(20.0)  # 12 at 250 flights -> 10 at the end
+    assert d["coop-pso"]["reset_mpc_median"] == 1 and d["coop-pso"]["reset_pid_median"] == 2
+    assert d["pso"]["late_gain_pct_max"] == 0.0 and d["pso"]["reset_mpc_median"] is None

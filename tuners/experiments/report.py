@@ -91,6 +91,39 @@ def transfer_divergences(runs: list[dict[str, Any]]) -> dict[str, list[int]]:
     return out
 
 
+def search_dynamics(runs: list[dict[str, Any]], budget: int) -> dict[str, dict[str, dict[str, Any]]]:
+    """Trajectory -> method -> how much each run still gained after a quarter of its budget, and resets.
+
+    ``late_gain_pct``: median and max over runs of ``100 (best at budget/4 - final best) / final best``: near
+    zero means the search had stalled by then. For COOP-PSO also the median number of generations in which
+    each swarm was reset (Algorithm 1's restart when a swarm has collapsed onto its best).
+    """
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    quarter = budget / 4
+    for r in runs:
+        h = [e for e in r.get("history", []) if e.get("best_fitness") is not None]
+        if not h:
+            continue
+        traj, tuner = r["spec"]["trajectory"], r["spec"]["tuner"]
+        d = out.setdefault(traj, {}).setdefault(tuner, {"gains": [], "reset_mpc": [], "reset_pid": []})
+        at_q = next((e["best_fitness"] for e in h if e["evaluations"] >= quarter), h[-1]["best_fitness"])
+        final = h[-1]["best_fitness"]
+        d["gains"].append(100.0 * (at_q - final) / final if final > 0 else 0.0)
+        if "reset_mpc" in h[0]:
+            d["reset_mpc"].append(sum(bool(e.get("reset_mpc")) for e in h))
+            d["reset_pid"].append(sum(bool(e.get("reset_pid")) for e in h))
+    for methods in out.values():
+        for d in methods.values():
+            g = np.asarray(d.pop("gains"))
+            d["runs"] = int(g.size)
+            d["late_gain_pct_median"] = float(np.median(g))
+            d["late_gain_pct_max"] = float(g.max())
+            for k in ("reset_mpc", "reset_pid"):
+                v = d.pop(k)
+                d[f"{k}_median"] = float(np.median(v)) if v else None
+    return out
+
+
 def _fmt(v: float | None, digits: int = 3) -> str:
     if v is None or (isinstance(v, float) and math.isnan(v)):
         return "-"
@@ -137,11 +170,13 @@ def conclusions(tables: dict[str, Any]) -> list[str]:
             lower_mean = c["mean"] < o["mean"]
             sig = o["student_pvalue"] is not None and o["student_pvalue"] < 0.03 and lower_mean
             lower_best = c["best"] < o["best"]
+            other_way = o["student_pvalue"] is not None and o["student_pvalue"] < 0.03 and not lower_mean
             out.append(
                 f"Table {TABLE_NUMBER[traj]} ({traj}): COOP-PSO mean {_fmt(c['mean'])} vs {other.upper()} "
                 f"{_fmt(o['mean'])} -> lower mean {'HELD' if lower_mean else 'DID NOT HOLD'}; Student p = "
                 f"{_fmt(o['student_pvalue'])} (Welch {_fmt(o['welch_pvalue'])}, Mann-Whitney "
-                f"{_fmt(o['mann_whitney_pvalue'])}) -> significant at 0.03 {'HELD' if sig else 'DID NOT HOLD'}; "
+                f"{_fmt(o['mann_whitney_pvalue'])}) -> significant at 0.03 {'HELD' if sig else 'DID NOT HOLD'}"
+                f"{f' (significant the other way: {other.upper()} is lower)' if other_way else ''}; "
                 f"best {_fmt(c['best'])} vs {_fmt(o['best'])} -> lower best {'HELD' if lower_best else 'DID NOT HOLD'}."
             )
         pid = tables[traj]["manual_pid"]
@@ -317,8 +352,9 @@ def write_report(directory: str | Path) -> Path:
         * len(settings.get("tuners", METHOD_ORDER))
         * len(settings.get("tuned_on", ("spiral", "composite")))
     )
+    dynamics = search_dynamics(runs, int(settings.get("budget") or 1))
     report = {"settings": settings, "tables": tables, "conclusions": concl, "figures": figs, "n_runs": len(runs),
-              "n_planned": planned, "references": refs}  # fmt: skip
+              "n_planned": planned, "references": refs, "search_dynamics": dynamics}  # fmt: skip
     (root / "report.json").write_text(json.dumps(report, indent=2, default=float))
     md = ["# Reproduction of Tables 3-5 and Figs. 5-11", ""]
     cmds = settings.get("commands", [])
@@ -349,6 +385,28 @@ def write_report(directory: str | Path) -> Path:
     ]
     for traj, entry in tables.items():
         md += [*_markdown_table(traj, entry), ""]
+    if dynamics:
+        md += [
+            "## Search dynamics",
+            "",
+            "How much each run still improved after a quarter of its budget (percent of its final best fitness; "
+            "near 0 = stalled by then), and for COOP-PSO the median number of generations in which each swarm "
+            "was reset (of the run's generations).",
+            "",
+            "| trajectory | method | runs | late gain median [%] | late gain max [%] | resets MPC swarm "
+            "| resets PID swarm |",
+            "|---|---|---:|---:|---:|---:|---:|",
+        ]
+        for traj, methods in dynamics.items():
+            for m, d in sorted(methods.items()):
+                md.append(
+                    f"| {traj} | {m} | {d['runs']} | {d['late_gain_pct_median']:.2f} | {d['late_gain_pct_max']:.2f} "
+                    + "".join(
+                        f"| {'-' if v is None else f'{v:.0f}'} " for v in (d["reset_mpc_median"], d["reset_pid_median"])
+                    )
+                    + "|"
+                )
+        md += [""]
     md += ["## Figures", ""]
     for key, name in figs.items():
         md += [f"![{key}]({name})", ""]
@@ -360,4 +418,12 @@ def write_report(directory: str | Path) -> Path:
     return out
 
 
-__all__ = ["PAPER_TABLES", "build_tables", "conclusions", "samples_for", "write_report"]
+__all__ = [
+    "PAPER_TABLES",
+    "build_tables",
+    "conclusions",
+    "samples_for",
+    "search_dynamics",
+    "transfer_divergences",
+    "write_report",
+]
