@@ -30,15 +30,26 @@ class SolverError(QuadMPCError, RuntimeError):
     """A numerical solver failed in a way that the caller asked to be raised rather than recorded."""
 
 
-def unknown_name(kind: str, name: str, choices: list[str] | tuple[str, ...], hint: str = "") -> UnknownName:
-    """Build an :class:`UnknownName` whose message lists the choices and suggests the closest one."""
+def unknown_name(
+    kind: str,
+    name: str,
+    choices: list[str] | tuple[str, ...],
+    hint: str = "",
+    *,
+    suggestions: int = 1,
+    known: str | None = None,
+) -> UnknownName:
+    """Build an :class:`UnknownName` whose message suggests the closest choices and lists them all.
+
+    ``suggestions`` is how many close names to offer; ``known`` replaces the full list (for long registries).
+    """
     import difflib
 
-    close = difflib.get_close_matches(name, list(choices), n=1)
+    close = difflib.get_close_matches(name, list(choices), n=suggestions)
     msg = f"unknown {kind} {name!r}"
     if close:
-        msg += f"; did you mean {close[0]!r}?"
-    msg += f" (known: {', '.join(sorted(choices))})"
+        msg += f"; did you mean {', '.join(map(repr, close))}?"
+    msg += f" ({known if known is not None else 'known: ' + ', '.join(sorted(choices))})"
     if hint:
         msg += f". {hint}"
     return UnknownName(msg)

@@ -34,7 +34,7 @@ from quadmpc_env._types import FloatArray, IntArray
 from tuners._checks import check_int
 from tuners._external import ReplayLog, integer_params, seed32, single_blas_thread
 from tuners.base import Tuner
-from tuners.errors import InvalidOption, InvalidState, UnknownName, UnknownOption
+from tuners.errors import InvalidOption, InvalidState, UnknownName, UnknownOption, unknown_name
 
 if importlib.util.find_spec("nevergrad") is None:
     raise ImportError("the ng:<Name> tuners need nevergrad: pip install 'quadmpc[nevergrad]'")
@@ -162,13 +162,14 @@ def tuner_class(optimizer: str) -> type[NevergradTuner]:
     import nevergrad as ng
 
     if not isinstance(optimizer, str) or optimizer not in ng.optimizers.registry:
-        import difflib
-
-        close = difflib.get_close_matches(str(optimizer), list(ng.optimizers.registry), n=3)
-        hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
-        raise UnknownName(
-            f"unknown nevergrad optimizer {optimizer!r}{hint} ({len(ng.optimizers.registry)} names: see "
-            "tuners.nevergrad_tuner.optimizer_names(), e.g. NGOpt, CMA, TwoPointsDE, PSO)"
+        names = list(ng.optimizers.registry)
+        raise unknown_name(
+            "nevergrad optimizer",
+            str(optimizer),
+            names,
+            suggestions=3,
+            known=f"{len(names)} names: see tuners.nevergrad_tuner.optimizer_names(), "
+            "e.g. NGOpt, CMA, TwoPointsDE, PSO",
         )
     cls = _CLASSES.get(optimizer)
     if cls is None:

@@ -129,7 +129,7 @@ def test_ng_names_and_classes():
     assert t.name == "ng:NGOpt" and type(t) is nevergrad_tuner.tuner_class("NGOpt")
     assert type(make_tuner(NG_PATH)) is type(t)
     assert make_tuner("tuners.nevergrad_tuner:CMA").name == "ng:CMA"
-    with pytest.raises(UnknownName, match="NGOpt"):
+    with pytest.raises(UnknownName, match=r"did you mean 'NGOpt', .*names: see tuners.nevergrad_tuner.optimizer_names"):
         nevergrad_tuner.make("ng:NGOtp")
     with pytest.raises(UnknownName):
         nevergrad_tuner.make("nevergrad:NGOpt")

@@ -15,7 +15,7 @@ from fastapi.responses import StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
 from quadmpc_env import trajectories
-from tuners.errors import UnknownOption
+from tuners.errors import UnknownOption, unknown_name
 from tuners.registry import available
 from tuners.service.errors import IdempotencyMismatch, JobConflict, QuotaExceeded
 from tuners.service.jobrun import WAYPOINTS, JobSpec
@@ -38,11 +38,8 @@ def _not_found(job_id: str) -> HTTPException:
 def _job_spec(body: JobCreate, svc: ServiceState) -> dict[str, Any]:
     """Check the request against the registries and the server's caps; the job's spec for the store."""
     if body.tuner not in available():
-        import difflib
-
-        close = difflib.get_close_matches(body.tuner, available(), n=1)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
-        raise invalid(("body", "tuner"), f"unknown tuner {body.tuner!r}{hint} (GET /v1/tuners lists them)")
+        msg = str(unknown_name("tuner", body.tuner, available(), known="GET /v1/tuners lists them"))
+        raise invalid(("body", "tuner"), msg)
     if body.trajectory is not None and body.trajectory not in trajectories.names():
         raise invalid(("body", "trajectory"), f"unknown trajectory {body.trajectory!r} (GET /v1/trajectories)")
     if body.budget > svc.config.max_budget:
