@@ -168,9 +168,10 @@ def conclusions(tables: dict[str, Any]) -> list[str]:
                 continue
             o = rows[other]
             lower_mean = c["mean"] < o["mean"]
-            sig = o["student_pvalue"] is not None and o["student_pvalue"] < 0.03 and lower_mean
+            significant = o["student_pvalue"] is not None and o["student_pvalue"] < 0.03
+            sig = significant and lower_mean
+            other_way = significant and not lower_mean
             lower_best = c["best"] < o["best"]
-            other_way = o["student_pvalue"] is not None and o["student_pvalue"] < 0.03 and not lower_mean
             out.append(
                 f"Table {TABLE_NUMBER[traj]} ({traj}): COOP-PSO mean {_fmt(c['mean'])} vs {other.upper()} "
                 f"{_fmt(o['mean'])} -> lower mean {'HELD' if lower_mean else 'DID NOT HOLD'}; Student p = "
