@@ -161,6 +161,12 @@ class Tuner(ABC):
 
     # -- public protocol -----------------------------------------------------------------------------
     @property
+    def n_objectives(self) -> int:
+        """How many objectives :meth:`tell` takes per row: 1 (a ``(m,)`` fitness), or m > 1 for a multi-objective
+        tuner (a ``(m, n_objectives)`` array; its first column is what :attr:`best` and the history follow)."""
+        return 1
+
+    @property
     def dim(self) -> int:
         return self._dim
 
@@ -238,7 +244,7 @@ class Tuner(ABC):
 
         Args:
             candidates: ``(m, dim)`` rows returned by the last :meth:`ask`, unmodified, ``1 <= m <= k``.
-            fitness: ``(m,)`` finite values, lower is better.
+            fitness: ``(m,)`` finite values, lower is better (``(m, n_objectives)`` for a multi-objective tuner).
 
         Raises:
             ProtocolError: no batch is outstanding.
@@ -260,8 +266,12 @@ class Tuner(ABC):
             F = F[None]
         if C.ndim != 2 or C.shape[1] != self._dim or not 1 <= C.shape[0] <= k:
             problems.append(f"candidates have shape {C.shape}, expected (m, {self._dim}) with 1 <= m <= {k}")
-        if F.ndim != 1 or (C.ndim == 2 and F.shape[0] != C.shape[0]):
-            problems.append(f"fitness has shape {F.shape}, expected ({C.shape[0] if C.ndim == 2 else 'm'},)")
+        n_obj = self.n_objectives
+        m_rows = C.shape[0] if C.ndim == 2 else "m"
+        if n_obj > 1 and (F.ndim != 2 or F.shape != (m_rows, n_obj)):
+            problems.append(f"fitness has shape {F.shape}, expected ({m_rows}, {n_obj}): one column per objective")
+        elif n_obj == 1 and (F.ndim != 1 or (C.ndim == 2 and F.shape[0] != C.shape[0])):
+            problems.append(f"fitness has shape {F.shape}, expected ({m_rows},)")
         elif not np.all(np.isfinite(F)):
             bad = np.flatnonzero(~np.isfinite(F))
             problems.append(f"fitness must be finite; rows {bad[:10].tolist()} are {F[bad[:10]].tolist()}")
@@ -276,6 +286,9 @@ class Tuner(ABC):
         if problems:
             raise InvalidTell(f"{self.name}.tell: " + "; ".join(problems))
         self._pending = None
+        values = F
+        if n_obj > 1:  # the best, the history and the pool follow the first objective; _tell gets them all
+            F = F[:, 0].copy()
         self._evaluations += int(len(F))
         j = int(np.argmin(F))
         if F[j] < self._best_f:
@@ -286,7 +299,7 @@ class Tuner(ABC):
             self._pool_done = True
             self._seed_initial(C[order] + 0.0)
             return
-        self._tell(index, F)
+        self._tell(index, values)
 
     # -- state ---------------------------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

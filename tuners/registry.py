@@ -49,6 +49,7 @@ _OPTIONAL_MODULES: tuple[tuple[str, str], ...] = (
 _INSTALL_HINTS: dict[str, str] = {
     "optuna-tpe": "optuna",
     "optuna-cmaes": "optuna",
+    "optuna-nsga2": "optuna",
     "ppo": "rl",
     "sac": "rl",
 }

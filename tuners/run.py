@@ -38,7 +38,7 @@ from quadmpc_env.config import FlightConfig
 from tuners._checks import check_float, check_int, json_float
 from tuners._io import EvaluationLog, RunLock, read_json, validate, write_json_atomic
 from tuners.base import Tuner
-from tuners.errors import CheckpointMismatch, InvalidState, ProtocolError
+from tuners.errors import CheckpointMismatch, InvalidOption, InvalidState, ProtocolError
 from tuners.executors import Executor, SerialExecutor
 from tuners.objective import Evaluation, Objective
 
@@ -123,6 +123,8 @@ class TuneResult:
         records. wall_time: seconds over all sessions. finished: the tuner reached its own generation limit.
         failure_count / failures: evaluations that raised (first ``MAX_FAILURES_KEPT`` messages).
         objective, executor: their descriptions, when they offer one.
+        pareto: a multi-objective tuner's non-dominated evaluations, first objective ascending: each
+            ``{"vector", "values", "params"}`` (``params`` as ``best_params``); ``None`` for a single objective.
     """
 
     tuner: str
@@ -142,6 +144,7 @@ class TuneResult:
     failures: list[dict[str, Any]] = field(default_factory=list)
     objective: dict[str, Any] | None = None
     executor: dict[str, Any] | None = None
+    pareto: list[dict[str, Any]] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-safe dict of every field."""
@@ -163,6 +166,7 @@ class TuneResult:
             "failures": copy.deepcopy(self.failures),
             "objective": copy.deepcopy(self.objective),
             "executor": copy.deepcopy(self.executor),
+            **({} if self.pareto is None else {"pareto": copy.deepcopy(self.pareto)}),
         }
 
 
@@ -242,7 +246,16 @@ def run_batch(
     gen_before = tuner.generation
     best_before = best_fitness(tuner)
     ev = evaluate(Xe)
-    tuner.tell(Xe, ev.fitness)
+    if tuner.n_objectives > 1:
+        if ev.objectives is None or ev.objectives.shape[1] != tuner.n_objectives:
+            got = "one" if ev.objectives is None else str(ev.objectives.shape[1])
+            raise InvalidOption(
+                f"{tuner.name} tunes {tuner.n_objectives} objectives but the objective gives {got}: pass a "
+                f"multi-objective objective (e.g. FlightObjective(objective=['sed', 'roll_tv']))"
+            )
+        tuner.tell(Xe, ev.objectives)
+    else:
+        tuner.tell(Xe, ev.fitness)
     if log is not None:
         log.append(run.evaluations, Xe, ev, gen_before, wall_time)
     if best_fitness(tuner) < best_before and len(ev.metrics) == k:
@@ -456,6 +469,13 @@ def tune(
             (the previous one is intact).
     """
     budget = check_int("budget", budget, 1)
+    n_obj = int(getattr(objective, "n_objectives", 1))
+    if tuner.n_objectives != n_obj:
+        raise InvalidOption(
+            f"{tuner.name} tunes {tuner.n_objectives} objective(s) but the objective gives {n_obj}: "
+            + ("give it as many scores (e.g. objective=['sed', 'roll_tv'])" if tuner.n_objectives > 1 else
+               "use a multi-objective tuner (optuna-nsga2) or a single score")
+        )  # fmt: skip
     callbacks = tuple(callbacks)
     path = None if checkpoint is None else Path(checkpoint)
     objective_desc = _describe(objective)
@@ -602,6 +622,14 @@ def tune_result(
     """
     vector, fitness = tuner.best
     params = physical_params(objective, vector)
+    pareto = None
+    front = getattr(tuner, "pareto_front", None)
+    if tuner.n_objectives > 1 and callable(front):
+        pareto = [
+            {"vector": [float(v) for v in x], "values": [json_float(v) for v in vals],
+             "params": physical_params(objective, x)}
+            for x, vals in front()
+        ]  # fmt: skip
     return TuneResult(
         tuner=tuner.name,
         seed=tuner.seed,
@@ -620,6 +648,7 @@ def tune_result(
         failures=copy.deepcopy(run.failures),
         objective=objective_desc,
         executor=executor_desc,
+        pareto=pareto,
     )
 
 

@@ -40,6 +40,7 @@ except ImportError as exc:  # pragma: no cover - the suite is for test runs
 from quadmpc_env._types import FloatArray
 from tuners.base import Tuner
 from tuners.errors import InvalidOption, InvalidState, InvalidTell, ProtocolError, UnknownOption
+from tuners.objective import Evaluation
 from tuners.registry import get_tuner_class, make_tuner, tuner_options
 from tuners.run import TuneResult, tune
 
@@ -59,16 +60,35 @@ def rastrigin(X: FloatArray) -> FloatArray:
     return np.asarray(10.0 * z.shape[1] + np.sum(z**2 - 10.0 * np.cos(2.0 * np.pi * z), axis=1), dtype=np.float64)
 
 
-class Counting:
-    """An objective that records every batch it evaluated."""
+def objective_values(f: Callable[[FloatArray], FloatArray], X: FloatArray, n_objectives: int = 1) -> FloatArray:
+    """What a tuner is told for ``X``: ``f(X)`` ``(n,)``, or for a multi-objective tuner ``(n, m)`` with ``f`` first
+    and conflicting spheres centred elsewhere after it (so the Pareto front is not one point)."""
+    f0 = f(X)
+    if n_objectives == 1:
+        return f0
+    A = np.atleast_2d(X)
+    cols = [f0] + [np.sum((A + SHIFT * (k / (n_objectives - 1)) - 0.3) ** 2, axis=1) for k in range(1, n_objectives)]
+    return np.stack(cols, axis=1)
 
-    def __init__(self, f: Callable[[FloatArray], FloatArray] = sphere) -> None:
+
+class Counting:
+    """An objective that records every batch it evaluated (``n_objectives`` > 1: a multi-objective one, see
+    :func:`objective_values`)."""
+
+    def __init__(self, f: Callable[[FloatArray], FloatArray] = sphere, n_objectives: int = 1) -> None:
         self.f = f
+        self.n_objectives = n_objectives
         self.batches: list[FloatArray] = []
 
     def __call__(self, X: FloatArray) -> FloatArray:
+        return self.evaluate(X).fitness
+
+    def evaluate(self, X: FloatArray) -> Evaluation:
         self.batches.append(np.array(X))
-        return self.f(X)
+        V = objective_values(self.f, X, self.n_objectives)
+        if self.n_objectives == 1:
+            return Evaluation(fitness=V)
+        return Evaluation(fitness=V[:, 0].copy(), objectives=V)
 
     @property
     def rows(self) -> int:
@@ -101,6 +121,14 @@ class TunerFactory:
     def batch_size(self) -> int:
         return len(self(seed=0).ask())
 
+    @property
+    def n_objectives(self) -> int:
+        return self(seed=0).n_objectives
+
+    def objective(self, f: Callable[[FloatArray], FloatArray] = sphere) -> Counting:
+        """``f`` as an objective for :func:`tune` with as many objectives as the tuner takes."""
+        return Counting(f, self.n_objectives)
+
     def odd_budget(self) -> int:
         """Four and a half first batches: about five batches, the last one truncated (in batches, not flights, so
         that tuners with expensive steps stay cheap to test)."""
@@ -117,15 +145,21 @@ def comparable(result: TuneResult) -> dict[str, Any]:
 
 
 def steps(tuner: Tuner, f: Callable[[FloatArray], FloatArray], n: int) -> list[FloatArray]:
-    """Run ``n`` ask/tell steps with objective ``f``; returns the asked batches."""
+    """Run ``n`` ask/tell steps with objective ``f`` (:func:`objective_values` for the tuner); returns the asked
+    batches."""
     asked = []
     for _ in range(n):
         if tuner.finished:
             break
         X = tuner.ask()
         asked.append(X)
-        tuner.tell(X, f(X))
+        tuner.tell(X, told(tuner, f, X))
     return asked
+
+
+def told(tuner: Tuner, f: Callable[[FloatArray], FloatArray], X: FloatArray) -> FloatArray:
+    """What ``tuner`` is told for ``X`` with objective ``f`` (see :func:`objective_values`)."""
+    return objective_values(f, X, tuner.n_objectives)
 
 
 class TunerContract:
@@ -164,24 +198,24 @@ class TunerContract:
     def test_protocol_order(self, factory: TunerFactory) -> None:
         t = factory(seed=0)
         with pytest.raises(ProtocolError):
-            t.tell(np.zeros((1, factory.dim)), [1.0])
+            t.tell(np.zeros((1, factory.dim)), told(t, sphere, np.zeros((1, factory.dim))))
         with pytest.raises(ProtocolError):
             _ = t.best
         X = t.ask()
         with pytest.raises(ProtocolError):
             t.ask()
-        t.tell(X, sphere(X))
+        t.tell(X, told(t, sphere, X))
         assert t.pending is None
 
     def test_tell_validates_shapes_and_fitness(self, factory: TunerFactory) -> None:
         t = factory(seed=0)
         X = t.ask()
-        f = sphere(X)
+        f = told(t, sphere, X)
         bad_calls: list[tuple[Any, Any]] = [
             (X[:, :-1], f),  # wrong width
-            (X, f[:-1] if len(f) > 1 else np.zeros(2)),  # fitness length
-            (X, np.full(len(X), np.nan)),  # non-finite
-            (X, np.full(len(X), np.inf)),
+            (X, f[:-1] if len(f) > 1 else np.zeros((2, *f.shape[1:]))),  # fitness length
+            (X, np.full(f.shape, np.nan)),  # non-finite
+            (X, np.full(f.shape, np.inf)),
             (np.zeros((0, factory.dim)), np.zeros(0)),  # nothing told
             (np.vstack([X, X]), np.concatenate([f, f])),  # more rows than asked
             ("not numbers", f),
@@ -195,7 +229,7 @@ class TunerContract:
     def test_refuses_candidates_it_did_not_ask_for(self, factory: TunerFactory) -> None:
         t = factory(seed=0)
         X = t.ask()
-        f = sphere(X)
+        f = told(t, sphere, X)
         modified = X.copy()
         modified[0, 5] = np.nextafter(modified[0, 5], 2.0) if modified[0, 5] < 1.0 else 0.0
         with pytest.raises(InvalidTell, match="not asked for"):
@@ -211,12 +245,12 @@ class TunerContract:
         t = factory(seed=0)
         X = t.ask()
         k = max(1, len(X) // 2)
-        t.tell(X[:k], sphere(X[:k]))  # what the run loop does at the end of the budget
+        t.tell(X[:k], told(t, sphere, X[:k]))  # what the run loop does at the end of the budget
         assert t.evaluations == k
         if not t.finished:
             Y = t.ask()
             idx = np.random.default_rng(1).permutation(len(Y))[: max(1, len(Y) - 1)]
-            t.tell(Y[idx].tolist(), sphere(Y[idx]).tolist())  # lists, any order
+            t.tell(Y[idx].tolist(), told(t, sphere, Y[idx]).tolist())  # lists, any order
             assert t.evaluations == k + len(idx)
 
     def test_best_is_the_best_told(self, factory: TunerFactory) -> None:
@@ -224,7 +258,7 @@ class TunerContract:
         seen_x, seen_f = [], []
         for X in steps(t, sphere, 5):
             seen_x.append(X)
-            seen_f.append(sphere(X))
+            seen_f.append(sphere(X))  # the first objective is what best follows
         allx, allf = np.vstack(seen_x), np.concatenate(seen_f)
         x, f = t.best
         assert f == allf.min()
@@ -233,15 +267,15 @@ class TunerContract:
     # -- runs ----------------------------------------------------------------------------------------------
     def test_seeded_determinism(self, factory: TunerFactory) -> None:
         budget = 3 * factory.batch_size() + 1
-        a = tune(factory(seed=7), sphere, budget)
-        b = tune(factory(seed=7), sphere, budget)
+        a = tune(factory(seed=7), factory.objective(), budget)
+        b = tune(factory(seed=7), factory.objective(), budget)
         assert comparable(a) == comparable(b)
         if factory.cls.uses_seed:  # a fixed vector is the same whatever the seed
-            c = tune(factory(seed=8), sphere, budget)
+            c = tune(factory(seed=8), factory.objective(), budget)
             assert not np.array_equal(a.best_vector, c.best_vector)
 
     def test_exact_budget(self, factory: TunerFactory) -> None:
-        obj = Counting(sphere)
+        obj = factory.objective()
         budget = factory.odd_budget()
         r = tune(factory(seed=0), obj, budget)
         assert obj.rows == r.evaluations
@@ -278,8 +312,8 @@ class TunerContract:
                 break
             X, Y = t.ask(), restored.ask()
             assert np.array_equal(X, Y)
-            t.tell(X, rastrigin(X))
-            restored.tell(Y, rastrigin(Y))
+            t.tell(X, told(t, rastrigin, X))
+            restored.tell(Y, told(t, rastrigin, Y))
         assert restored.state_dict() == t.state_dict()
 
     def test_state_with_an_outstanding_batch(self, factory: TunerFactory) -> None:
@@ -289,8 +323,8 @@ class TunerContract:
         assert restored.pending is not None and np.array_equal(restored.pending, X)
         with pytest.raises(ProtocolError):
             restored.ask()
-        restored.tell(X, sphere(X))
-        t.tell(X, sphere(X))
+        restored.tell(X, told(t, sphere, X))
+        t.tell(X, told(t, sphere, X))
         assert restored.state_dict() == t.state_dict()
 
     def test_state_of_another_configuration_is_refused(self, factory: TunerFactory) -> None:
@@ -320,14 +354,15 @@ class TunerContract:
         snapshots: list[str] = []
         budget = factory.odd_budget()
         full = tune(
-            factory(seed=5), sphere, budget, checkpoint=ckpt, callbacks=[lambda p: snapshots.append(ckpt.read_text())]
-        )
+            factory(seed=5), factory.objective(), budget, checkpoint=ckpt,
+            callbacks=[lambda p: snapshots.append(ckpt.read_text())],
+        )  # fmt: skip
         assert snapshots, "a checkpoint after every batch"
         reference = comparable(full)
         for i, text in enumerate(snapshots):
             path = tmp_path / f"snap{i}.json"
             path.write_text(text)
-            resumed = tune(factory(seed=5), sphere, budget, checkpoint=path, resume=True)
+            resumed = tune(factory(seed=5), factory.objective(), budget, checkpoint=path, resume=True)
             assert comparable(resumed) == reference, f"resume from checkpoint {i} differs"
 
     # -- options -------------------------------------------------------------------------------------------
@@ -366,4 +401,7 @@ def _path(cls: type[Tuner]) -> str:
     return f"{cls.__module__}:{cls.__qualname__}"
 
 
-__all__ = ["DIM", "SHIFT", "Counting", "TunerContract", "TunerFactory", "comparable", "rastrigin", "sphere", "steps"]
+__all__ = [
+    "DIM", "SHIFT", "Counting", "TunerContract", "TunerFactory", "comparable", "objective_values", "rastrigin",
+    "sphere", "steps", "told",
+]  # fmt: skip

@@ -1,6 +1,7 @@
 """Outside optimizers behind the ask/tell interface: one module per backend, each an optional extra.
 
-* :mod:`~tuners.adapters.optuna` (``optuna-tpe``, ``optuna-cmaes``; extra ``optuna``);
+* :mod:`~tuners.adapters.optuna` (``optuna-tpe``, ``optuna-cmaes``, the multi-objective ``optuna-nsga2``; extra
+  ``optuna``);
 * :mod:`~tuners.adapters.nevergrad` (``ng:<Name>`` for any Nevergrad optimizer; extra ``nevergrad``);
 * :mod:`~tuners.adapters._common`: what they share (integer parameters, state by replay, one BLAS thread).
 

@@ -1,4 +1,5 @@
-"""Optuna's samplers as tuners: ``optuna-tpe`` and ``optuna-cmaes`` (optional extra ``optuna``).
+"""Optuna's samplers as tuners: ``optuna-tpe``, ``optuna-cmaes`` and the multi-objective ``optuna-nsga2``
+(optional extra ``optuna``).
 
 Each tuner drives an in-memory :class:`optuna.Study` through Optuna's ask/tell interface
 (``study.ask(distributions)`` / ``study.tell(trial, value)``), one trial per candidate, minimizing the fitness:
@@ -14,7 +15,8 @@ Each tuner drives an in-memory :class:`optuna.Study` through Optuna's ask/tell i
 * Optuna's per-trial INFO log lines are silenced during the calls (its warnings are kept), and BLAS runs on
   one thread (see :func:`tuners.adapters._common.single_blas_thread`).
 
-State and resume: the study's trials (state, value, parameters, system attributes) and the states of the
+State and resume: the study's trials (state, value(s), parameters, system attributes), the study's system
+attributes (NSGA-II caches its parent populations there) and the states of the
 sampler's random generators (its own and its independent sampler's); restoring adds the trials to a new
 in-memory study in order (same trial numbers) and sets the generators, so the next ask is bit-identical.
 TPE is a function of the trials and its generator, so that is its whole state. Optuna's CMA-ES keeps its
@@ -49,7 +51,7 @@ from tuners.errors import BackendUnavailable, InvalidOption, InvalidState
 from tuners.registry import register
 
 if importlib.util.find_spec("optuna") is None:
-    raise ImportError("the optuna-tpe and optuna-cmaes tuners need optuna: pip install 'quadmpc[optuna]'")
+    raise ImportError("the optuna-tpe, optuna-cmaes and optuna-nsga2 tuners need optuna: pip install 'quadmpc[optuna]'")
 
 if TYPE_CHECKING:
     import optuna
@@ -78,8 +80,9 @@ def _check_bool(name: str, value: object) -> bool:
 class _OptunaTuner(Tuner):
     """The Study, the declared distributions and the replay log shared by the Optuna tuners."""
 
-    def __init__(self, dim: int, *, seed: int | None, batch_size: int, integers: bool) -> None:
+    def __init__(self, dim: int, *, seed: int | None, batch_size: int, integers: bool, objectives: int = 1) -> None:
         super().__init__(dim, seed=seed)
+        self._n_obj = check_int("objectives", objectives, 1)
         from optuna.distributions import BaseDistribution, FloatDistribution, IntDistribution
 
         self.batch_size = check_int("batch_size", batch_size, 1)
@@ -101,8 +104,12 @@ class _OptunaTuner(Tuner):
         import optuna
 
         with _quiet():
-            self._study = optuna.create_study(direction="minimize", sampler=self._make_sampler())
+            self._study = optuna.create_study(directions=["minimize"] * self._n_obj, sampler=self._make_sampler())
         self._trials = []
+
+    @property
+    def n_objectives(self) -> int:
+        return self._n_obj
 
     @property
     def study(self) -> optuna.Study:
@@ -128,7 +135,8 @@ class _OptunaTuner(Tuner):
         told = {int(i) for i in index}
         with _quiet():
             for i, f in zip(index, fitness, strict=True):
-                self._study.tell(self._trials[int(i)], float(f))
+                value = [float(v) for v in f] if self._n_obj > 1 else float(f)
+                self._study.tell(self._trials[int(i)], value)
             for i, trial in enumerate(self._trials):
                 if i not in told:
                     self._study.tell(trial, state=TrialState.FAIL)
@@ -160,9 +168,12 @@ class _OptunaTuner(Tuner):
         trials = []
         for t, attrs in zip(frozen, self._system_attrs(frozen), strict=True):
             params = [t.params[name] for name in self._names] if t.params else None
-            trials.append([t.state.name, t.value, params, attrs])
+            value = (list(t.values) if t.values is not None else None) if self._n_obj > 1 else t.value
+            trials.append([t.state.name, value, params, attrs])
+        study_attrs = self._study._storage.get_study_system_attrs(self._study._study_id)
         return {
             "optuna": optuna.__version__,
+            "study_attrs": dict(study_attrs),  # e.g. NSGA-II's cached parent populations
             "trials": trials,
             "rng": [random_state_to_json(h.rng) for h in self._rng_holders()],
             "asked": [int(n) for n in self._trials],
@@ -189,10 +200,14 @@ class _OptunaTuner(Tuner):
                 if not isinstance(system_attrs, dict):
                     raise TypeError(f"trial {n}: system_attrs must be a dict")
                 p = {} if params is None else dict(zip(self._names, params, strict=True))
+                done = st == TrialState.COMPLETE
+                if done and self._n_obj > 1 and (not isinstance(value, list) or len(value) != self._n_obj):
+                    raise ValueError(f"trial {n}: expected {self._n_obj} objective values, got {value!r}")
                 frozen.append(
                     optuna.trial.create_trial(
                         state=st,
-                        value=None if st != TrialState.COMPLETE else float(value),
+                        value=float(value) if done and self._n_obj == 1 else None,
+                        values=[float(v) for v in value] if done and self._n_obj > 1 else None,
                         params=p,
                         distributions={k: self._distributions[k] for k in p},
                         system_attrs=system_attrs,
@@ -204,10 +219,15 @@ class _OptunaTuner(Tuner):
             states = [random_state_from_json(r) for r in rngs]
         except (KeyError, TypeError, ValueError) as exc:
             raise InvalidState(f"{what}: {type(exc).__name__}: {exc}") from None
+        study_attrs = state.get("study_attrs", {})  # states written before it was kept hold none
+        if not isinstance(study_attrs, dict):
+            raise InvalidState(f"{what}: study_attrs must be a dict")
         self._reset()
         with _quiet():
             for t in frozen:
                 self._study.add_trial(t)
+            for key, value in study_attrs.items():
+                self._study._storage.set_study_system_attr(self._study._study_id, str(key), value)
         for holder, rs in zip(self._rng_holders(), states, strict=True):
             holder.rng.set_state(rs)
         self._trials = numbers
@@ -354,3 +374,77 @@ class OptunaCmaEs(_OptunaTuner):
 
 
 __all__ = ["OptunaCmaEs", "OptunaTPE"]
+
+
+@register("optuna-nsga2")
+class OptunaNSGA2(_OptunaTuner):
+    """Optuna's NSGA-II (``optuna.samplers.NSGAIISampler``) for several objectives at once, through ask/tell.
+
+    It tunes a multi-objective objective (e.g. ``FlightObjective(objective=["sed", "roll_tv"])``): every told row
+    carries one value per objective, all minimized. One ask is one generation of ``population_size`` trials (the
+    first drawn uniformly at random); the next generation is bred from the non-dominated, crowding-sorted elite
+    of the previous ones (uniform crossover with probability ``crossover_prob``, swapping each coordinate with
+    ``swapping_prob``; mutation probability ``mutation_prob`` or Optuna's ``1 / dim``). :meth:`pareto_front`
+    gives the non-dominated trials found; :attr:`best` follows the first objective.
+
+    Args:
+        dim: number of parameters. seed: the sampler's seed (hashed below ``2**32``).
+        objectives: how many objectives each row has (>= 2). Default 2.
+        population_size: trials per generation (>= 2). Default 50 (Optuna's).
+        crossover_prob: probability that a child is a crossover (in [0, 1]). Default 0.9.
+        swapping_prob: per-coordinate swap probability of the uniform crossover (in [0, 1]). Default 0.5.
+        mutation_prob: per-coordinate mutation probability (in [0, 1]) or None for ``1 / dim``.
+        integers: declare Nc and Np as integers (only with ``dim = 28``). Default True.
+    """
+
+    def __init__(
+        self,
+        dim: int = 28,
+        *,
+        seed: int | None = 0,
+        objectives: int = 2,
+        population_size: int = 50,
+        crossover_prob: float = 0.9,
+        swapping_prob: float = 0.5,
+        mutation_prob: float | None = None,
+        integers: bool = True,
+    ) -> None:
+        from tuners._checks import check_float
+
+        if isinstance(objectives, int) and not isinstance(objectives, bool) and objectives < 2:
+            raise InvalidOption(f"objectives={objectives!r}: NSGA-II needs at least 2 (use another tuner for one)")
+        super().__init__(
+            dim, seed=seed, batch_size=check_int("population_size", population_size, 2), integers=integers,
+            objectives=objectives,
+        )  # fmt: skip
+        self.objectives = self._n_obj
+        self.population_size = self.batch_size
+        self.crossover_prob = check_float("crossover_prob", crossover_prob, 0.0, 1.0)
+        self.swapping_prob = check_float("swapping_prob", swapping_prob, 0.0, 1.0)
+        self.mutation_prob = None if mutation_prob is None else check_float("mutation_prob", mutation_prob, 0.0, 1.0)
+        self._reset()
+        self._check_rng_holders()
+
+    def _rng_holders(self) -> list[Any]:
+        sampler: Any = self._study.sampler
+        return [getattr(sampler, "_rng", None), getattr(getattr(sampler, "_random_sampler", None), "_rng", None)]
+
+    def _make_sampler(self) -> optuna.samplers.BaseSampler:
+        import optuna
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            return optuna.samplers.NSGAIISampler(
+                seed=seed32(self.seed),
+                population_size=self.batch_size,
+                crossover_prob=self.crossover_prob,
+                swapping_prob=self.swapping_prob,
+                mutation_prob=self.mutation_prob,
+            )
+
+    def pareto_front(self) -> list[tuple[FloatArray, list[float]]]:
+        """The non-dominated told trials, ``(vector, values)`` each, sorted by the first objective."""
+        with _quiet():
+            best = self._study.best_trials
+        out = [(self._vector(t.params), [float(v) for v in t.values]) for t in best]
+        return sorted(out, key=lambda p: (p[1], p[0].tolist()))

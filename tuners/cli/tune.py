@@ -75,6 +75,34 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--engine", choices=list(ENGINES), default="numba", help="flight engine (default: numba)")
     p.add_argument("--duration", type=float, metavar="S", help="flight duration in s (default: the trajectory's)")
     p.add_argument(
+        "--objective",
+        default="sed",
+        metavar="SCORE[,SCORE...]",
+        help="what to minimize: sed (eq. (35), default), sed+effort (eq. (35) plus attitude and torque variation), "
+        "or a metric name such as roll_tv; several, comma-separated, make it multi-objective (--tuner optuna-nsga2; "
+        "the Pareto front goes into the result and OUT.pareto.png)",
+    )
+    p.add_argument(
+        "--scenario",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="fly every candidate under this scenario (quadmpc_env.scenarios: nominal, windy, gusty, noisy, "
+        "mismatch, actuated, realistic); repeatable",
+    )
+    p.add_argument(
+        "--scenario-seeds",
+        type=int,
+        metavar="K",
+        help="realize each scenario with seeds 0..K-1 (K flights per candidate and scenario; default: seed 0)",
+    )
+    p.add_argument(
+        "--aggregate",
+        default="mean",
+        metavar="mean|worst|cvar:ALPHA",
+        help="how a candidate's scenario flights combine into its score (default: mean)",
+    )
+    p.add_argument(
         "--option",
         action="append",
         default=[],
@@ -201,6 +229,33 @@ def plot_convergence(result: TuneResult, path: Path, title: str, reference: floa
     plt.close(fig)
 
 
+def plot_pareto(front: list[dict[str, Any]], names: list[str], path: Path, title: str) -> None:
+    """The non-dominated evaluations of a multi-objective run: the first two objectives against each other (a
+    PNG; log axes where every value is positive)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pts = np.array([p["values"][:2] for p in front], dtype=np.float64)
+    fig, ax = plt.subplots(figsize=(6.0, 4.5), dpi=110)
+    order = np.argsort(pts[:, 0])
+    ax.step(pts[order, 0], pts[order, 1], where="post", color="0.6", lw=1)
+    ax.scatter(pts[:, 0], pts[:, 1], color="tab:blue", zorder=3, label=f"non-dominated ({len(pts)})")
+    for axis, col in (("x", 0), ("y", 1)):
+        if np.all(pts[:, col] > 0):
+            getattr(ax, f"set_{axis}scale")("log")
+    ax.set_xlabel(f"{names[0]} (lower is better)")
+    ax.set_ylabel(f"{names[1]} (lower is better)")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def _error(msg: str) -> int:
     print(f"quadmpc tune: error: {msg}", file=sys.stderr)
     return EXIT_USAGE
@@ -306,7 +361,20 @@ def run(args: argparse.Namespace) -> int:
         else:
             tuner = make_tuner(args.tuner, seed=args.seed, budget=args.budget, **options)
         overrides: dict[str, Any] = {} if args.duration is None else {"duration": args.duration}
-        objective = FlightObjective(args.trajectory, engine=args.engine, **overrides)
+        if args.scenario_seeds is not None and not args.scenario:
+            return _error("--scenario-seeds needs --scenario")
+        scores = [x.strip() for x in args.objective.split(",")]
+        objective = FlightObjective(
+            args.trajectory, engine=args.engine, objective=scores if len(scores) > 1 else scores[0],
+            scenarios=args.scenario or None, scenario_seeds=args.scenario_seeds, aggregate=args.aggregate,
+            **overrides,
+        )  # fmt: skip
+        if objective.n_objectives != tuner.n_objectives:
+            return _error(
+                f"--objective {args.objective!r} has {objective.n_objectives} score(s) but --tuner {args.tuner} tunes "
+                f"{tuner.n_objectives}: " + ("use --tuner optuna-nsga2 for several" if objective.n_objectives > 1
+                                             else "give it as many comma-separated scores")
+            )  # fmt: skip
         ex_opts: dict[str, Any] = {"workers": args.workers}
         if args.executor == "ray":
             ex_opts["address"] = args.address
@@ -352,8 +420,13 @@ def run(args: argparse.Namespace) -> int:
     )
     doc["plot"] = None if plot is None else os.fspath(plot)
     doc["flight_log"] = None if flight_log is None else os.fspath(flight_log)
+    pareto_plot = None if plot is None or result.pareto is None else out.with_suffix(".pareto.png")
+    doc["pareto_plot"] = None if pareto_plot is None else os.fspath(pareto_plot)
     try:
         write_json_atomic(out, doc, indent=1)
+        if pareto_plot is not None and result.pareto is not None:
+            plot_pareto(result.pareto, [x.strip() for x in args.objective.split(",")], pareto_plot,
+                        f"{result.tuner} on {objective.trajectory_name}, seed {result.seed}: Pareto front")  # fmt: skip
         if plot is not None:
             default = objective(np.asarray([encode(DEFAULT_PARAMS)]))[0]  # one flight: the reference line
             title = f"{result.tuner} on {objective.trajectory_name}, seed {result.seed}"
@@ -382,6 +455,8 @@ def _summary(result: TuneResult, out: Path, plot: Path | None, *, quiet: bool) -
             f"{first.get('evaluation')}): {first.get('error')}",
             file=sys.stderr,
         )
+    if not quiet and result.pareto is not None:
+        print(f"Pareto front: {len(result.pareto)} non-dominated parameter sets (in {out}, 'pareto')", file=sys.stderr)
     if not quiet:
         print(
             f"best fitness {result.best_fitness:.6g} after {result.evaluations} flights "
@@ -391,4 +466,4 @@ def _summary(result: TuneResult, out: Path, plot: Path | None, *, quiet: bool) -
     return EXIT_OK
 
 
-__all__ = ["ProgressPrinter", "add_parser", "parse_options", "plot_convergence", "run"]
+__all__ = ["ProgressPrinter", "add_parser", "parse_options", "plot_convergence", "plot_pareto", "run"]

@@ -365,3 +365,30 @@ def test_every_flight_is_logged_beside_the_result_once_even_across_a_resume(tmp_
     assert list(again["evaluation"]) == list(range(30))
     assert np.array_equal(again["fitness"].to_numpy(), df["fitness"].to_numpy())
     assert out2 != out
+
+
+def test_a_multi_objective_run_writes_its_pareto_front(tmp_path):
+    out = tmp_path / "mo.json"
+    args = ["tune", "--tuner", "optuna-nsga2", "--option", "population_size=8", "--budget", "24", "--duration", "1",
+            "--objective", "sed,torque_rms", "--out", str(out), "--quiet"]  # fmt: skip
+    assert main(args) == 0
+    doc = json.loads(out.read_text())
+    assert doc["pareto"] and all(len(p["values"]) == 2 for p in doc["pareto"])
+    assert doc["objective"]["score"] == ["sed", "torque_rms"] and (tmp_path / "mo.pareto.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--objective", "sed,rmse"], "--tuner optuna-nsga2 for several"),
+        (["--objective", "sde"], "did you mean 'sed'"),
+        (["--aggregate", "cvar:2"], "aggregate='cvar:2'"),
+        (["--scenario-seeds", "3"], "--scenario-seeds needs --scenario"),
+        (["--scenario", "windyy"], "did you mean 'windy'"),
+    ],
+)
+def test_bad_objective_and_scenario_flags_are_refused_by_name(tmp_path, capsys, extra, message):
+    args = ["tune", "--tuner", "pso", "--budget", "10", "--duration", "1", "--out", str(tmp_path / "r.json"), *extra]
+    assert main(args) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "r.json").exists()
