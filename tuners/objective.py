@@ -365,6 +365,14 @@ class FlightObjective:
             )  # fmt: skip
         return [metrics_from_row(res.rows[i], self.config) for i in range(len(res.rows))]
 
+    def flights(self, X: object) -> list[dict[str, Any]]:
+        """Every flight's metrics, one dict per (row, scenario) pair, row-major, in the calling process: what a
+        held-out evaluation reads flight by flight (:meth:`evaluate` aggregates them instead)."""
+        A = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        if A.shape[1] != N_PARAMS:
+            raise EvaluationError(f"FlightObjective expects candidates of shape (n, {N_PARAMS}), got {A.shape}")
+        return self._fly(A, self.parallel)
+
     def _combine(self, flights: list[dict[str, Any]], n: int) -> tuple[FloatArray, FloatArray, list[dict[str, Any]]]:
         """Scores ``(n, m)`` (aggregated over scenarios), fitness ``(n,)`` and the rows' metrics."""
         S = self.flights_per_evaluation

@@ -32,7 +32,7 @@ from scipy.stats import rankdata
 
 from quadmpc_env.errors import QuadMPCError
 from quadmpc_env.trajectories.suite import SUITE
-from tuners.errors import AllFlightsFailed
+from tuners.errors import AllFlightsFailed, InvalidOption
 from tuners.experiments.protocol import RunSpec, init_worker, is_finished, portable_command, report_failures, run_one
 from tuners.experiments.stats import bootstrap_mean_ci, holm_bonferroni, welch_t_test
 from tuners.run import write_json_atomic
@@ -123,9 +123,19 @@ def _p_text(r: dict[str, Any], leader: dict[str, Any]) -> str:
 
 def _description(meta: dict[str, Any]) -> str:
     period = (meta.get("flight") or {}).get("sample_period", 0.01)
+    robust = meta.get("robust")
+    track = (
+        f" Robust track: tuned under {', '.join(robust['scenarios'])} (scenario seeds {robust['train_seeds']}, "
+        f"{robust['aggregate']} over them), ranked by the mean fitness of the best parameters flown under "
+        f"{', '.join(robust['eval_scenarios'])} at {len(robust['eval_seeds'])} held-out scenario seeds "
+        f"({robust['eval_seeds'][0]}-{robust['eval_seeds'][-1]})."
+        if robust
+        else ""
+    )
     return (
-        f"Tuners {', '.join(meta['tuners'])}; {meta['budget']} flights per run; seeds {meta['seeds']}; flight settings "
-        f"{meta['flight'] or 'defaults'}. Fitness: eq. (35), sampled every {period} s, lower is better. `*`: "
+        f"Tuners {', '.join(meta['tuners'])}; {meta['budget']} evaluations per run; seeds {meta['seeds']}; flight "
+        f"settings {meta['flight'] or 'defaults'}.{track} Fitness: eq. (35), sampled every {period} s, lower is "
+        "better. `*`: "
         "significantly worse than the trajectory's leader (Welch's t-test, one-sided, Holm-corrected over the "
         f"methods, p < {ALPHA}). Intervals (95 % percentile bootstrap of the mean) and tests need at least "
         f"{MIN_RUNS_FOR_STATISTICS} runs per method; with fewer the tables say '{TOO_SMALL}'."
@@ -259,8 +269,20 @@ def leaderboard(
     options: dict[str, dict[str, Any]] | None = None,
     command: str = "quadmpc leaderboard",
     log: Callable[[str], None] = print,
+    scenarios: Sequence[str] = (),
+    train_scenario_seeds: int = 4,
+    scenario_aggregate: str = "mean",
+    eval_scenario_seeds: int = 0,
+    eval_scenarios: Sequence[str] = (),
 ) -> Path:
-    """Run (or resume) every tuner x trajectory x seed and write the leaderboard; returns leaderboard.md."""
+    """Run (or resume) every tuner x trajectory x seed and write the leaderboard; returns leaderboard.md.
+
+    The robust track: with ``scenarios``, every run tunes under them (each realized with scenario seeds
+    ``0 .. train_scenario_seeds - 1``, combined by ``scenario_aggregate``); with ``eval_scenario_seeds`` > 0 the best
+    parameters of every run are flown under ``eval_scenarios`` (default: ``scenarios``) at that many held-out
+    scenario seeds (from ``HELD_OUT_SEED0``, never trained on), and tuners are ranked by that mean fitness.
+    """
+    from quadmpc_env.scenarios import get as get_scenario
     from quadmpc_env.trajectories import get as get_trajectory
     from tuners.registry import get_tuner_class
 
@@ -272,8 +294,20 @@ def leaderboard(
     root.mkdir(parents=True, exist_ok=True)
     flight = dict(flight or {})
     options = dict(options or {})
+    for name in (*scenarios, *eval_scenarios):
+        get_scenario(name)  # unknown names fail now, with the closest suggestion
+    eval_names = list(eval_scenarios or scenarios)
+    if eval_scenario_seeds and not eval_names:
+        raise InvalidOption("eval_scenario_seeds without a scenario (expected --scenario or --eval-scenario)")
+    scenario = (
+        {"scenarios": list(scenarios), "scenario_seeds": train_scenario_seeds, "aggregate": scenario_aggregate}
+        if scenarios
+        else {}
+    )
+    evaluate = {"scenarios": eval_names, "seeds": eval_scenario_seeds} if eval_scenario_seeds else {}
     specs = [
-        RunSpec(t, tr, seed0 + k, budget, options=dict(options.get(t, {})), flight=flight)
+        RunSpec(t, tr, seed0 + k, budget, options=dict(options.get(t, {})), flight=flight, scenario=scenario,
+                evaluate=evaluate)
         for k in range(seeds) for tr in trajectories for t in tuners
     ]  # fmt: skip
     todo = [s for s in specs if not is_finished(s, root)]
@@ -299,12 +333,23 @@ def leaderboard(
     for s in specs:
         r = run_one(s, root)  # reads the finished result
         finished.append(r)
-        results[s.trajectory][s.tuner].append(float(r["best_fitness"]))
+        if evaluate:  # the robust track ranks on the held-out flights
+            held = [r["evaluation"][s.evaluation_label(n)]["mean"] for n in eval_names]
+            results[s.trajectory][s.tuner].append(float(np.mean(held)))
+        else:
+            results[s.trajectory][s.tuner].append(float(r["best_fitness"]))
         histories[s.trajectory][s.tuner].append(r["history"])
     per_traj = {tr: rank_trajectory(res) for tr, res in results.items()}
     agg = aggregate(per_traj)
     meta = {"command": command, "tuners": list(tuners), "budget": budget, "seeds": list(range(seed0, seed0 + seeds)),
             "trajectories": list(trajectories), "flight": flight, "options": options}  # fmt: skip
+    if scenarios or evaluate:
+        meta["robust"] = {
+            "scenarios": list(scenarios) or ["nominal"],
+            "train_seeds": list(range(train_scenario_seeds)) if scenarios else [],
+            "aggregate": scenario_aggregate, "eval_scenarios": eval_names,
+            "eval_seeds": specs[0].held_out_seeds() if evaluate else [],
+        }  # fmt: skip
     write_json_atomic(root / "settings.json", meta, indent=2)
     path = write_outputs(root, per_traj, agg, meta, values=results, histories=histories)
     report_failures(finished, log)  # after the outputs: a run that lost every flight makes the call fail
@@ -324,6 +369,17 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--workers", type=int, help="processes (default: all cores)")
     p.add_argument("--duration", type=float, help="override every flight's length [s]")
     p.add_argument("--out", type=Path, required=True, help="output directory (resumable)")
+    g = p.add_argument_group("robust track (quadmpc_env.scenarios)")
+    g.add_argument("--scenario", action="append", default=[], metavar="NAME",
+                   help="tune under this named scenario (repeatable), e.g. realistic")  # fmt: skip
+    g.add_argument("--train-scenario-seeds", type=int, default=4, metavar="K",
+                   help="scenario seeds 0..K-1 each evaluation is flown at while tuning (default 4)")  # fmt: skip
+    g.add_argument("--aggregate", default="mean", help="how the training flights combine: mean | worst | cvar:ALPHA")
+    g.add_argument("--eval-scenario-seeds", type=int, metavar="N",
+                   help="rank on the best parameters flown at N held-out scenario seeds "
+                        "(default: 20 with --scenario)")  # fmt: skip
+    g.add_argument("--eval-scenario", action="append", default=[], metavar="NAME",
+                   help="the scenarios of the held-out flights (repeatable; default: the --scenario ones)")  # fmt: skip
     p.set_defaults(func=run)
 
 
@@ -334,10 +390,18 @@ def run(args: argparse.Namespace) -> int:
         print("quadmpc leaderboard: need at least one tuner, --budget >= 1 and --seeds >= 1", file=sys.stderr)
         return 2
     flight = {"duration": args.duration} if args.duration is not None else {}
+    eval_seeds = args.eval_scenario_seeds
+    if eval_seeds is None:
+        eval_seeds = 20 if (args.scenario or args.eval_scenario) else 0
+    if args.train_scenario_seeds < 1 or eval_seeds < 0:
+        print("quadmpc leaderboard: need --train-scenario-seeds >= 1 and --eval-scenario-seeds >= 0", file=sys.stderr)
+        return 2
     try:
         path = leaderboard(
             tuners, args.out, budget=args.budget, seeds=args.seeds, trajectories=trajs, seed0=args.seed,
-            workers=args.workers, flight=flight, command=portable_command(sys.argv[1:]),
+            workers=args.workers, flight=flight, command=portable_command(sys.argv[1:]), scenarios=args.scenario,
+            train_scenario_seeds=args.train_scenario_seeds, scenario_aggregate=args.aggregate,
+            eval_scenario_seeds=eval_seeds, eval_scenarios=args.eval_scenario,
         )  # fmt: skip
     except AllFlightsFailed as exc:
         print(f"quadmpc leaderboard: failed: {exc}", file=sys.stderr)

@@ -23,7 +23,7 @@ from quadmpc_env.params import MPC_PID_SPACE
 from quadmpc_env.space import ParameterSpace
 from tuners._io import read_json, write_json_atomic
 from tuners.base import STATE_VERSION
-from tuners.errors import AllFlightsFailed, InvalidState
+from tuners.errors import AllFlightsFailed, InvalidOption, InvalidState
 from tuners.objective import FlightObjective
 from tuners.registry import make_tuner
 from tuners.run import CHECKPOINT_VERSION, read_checkpoint, same_objective, tune
@@ -51,6 +51,10 @@ def budget_options(tuner: str, budget: int, options: dict[str, Any] | None = Non
 
 #: Version of the cache key (bump it when the fields that define a run change).
 KEY_VERSION = 1
+#: The first scenario seed of a held-out evaluation (training scenario seeds count from 0).
+HELD_OUT_SEED0 = 1000
+#: The keys of :attr:`RunSpec.scenario` (``FlightObjective``'s keywords for the conditions of a run).
+SCENARIO_KEYS = frozenset({"scenarios", "scenario_seeds", "aggregate", "objective"})
 
 
 @dataclass(frozen=True)
@@ -65,6 +69,20 @@ class RunSpec:
     flight: dict[str, Any] = field(default_factory=dict)
     transfer: tuple[str, ...] = ()
     bounds: dict[str, Any] = field(default_factory=dict)
+    #: The conditions the run tunes under: ``FlightObjective`` keywords ``scenarios``, ``scenario_seeds``,
+    #: ``aggregate`` and ``objective`` (empty: the paper's ideal flight and eq. (35)).
+    scenario: dict[str, Any] = field(default_factory=dict)
+    #: The held-out evaluation of the best vector: ``{"scenarios": [names], "seeds": count or list}`` (seeds
+    #: counted from :data:`HELD_OUT_SEED0`, so never a seed the run trained on); it does not change the run.
+    evaluate: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        unknown = sorted(set(self.scenario) - SCENARIO_KEYS)
+        if unknown:
+            raise InvalidOption(f"scenario keys {unknown} (expected some of {sorted(SCENARIO_KEYS)})")
+        unknown = sorted(set(self.evaluate) - {"scenarios", "seeds"})
+        if unknown or (self.evaluate and "scenarios" not in self.evaluate):
+            raise InvalidOption(f"evaluate={self.evaluate!r}: expected {{'scenarios': [names], 'seeds': count}}")
 
     @property
     def space(self) -> ParameterSpace:
@@ -73,7 +91,23 @@ class RunSpec:
 
     def objective(self, trajectory: str | None = None) -> FlightObjective:
         """The run's objective (on ``trajectory`` instead, for a transfer flight), one flight at a time."""
-        return FlightObjective(trajectory or self.trajectory, parallel=False, space=self.space, **self.flight)
+        if trajectory is not None:  # a transfer flight: the ideal conditions on another trajectory
+            return FlightObjective(trajectory, parallel=False, space=self.space, **self.flight)
+        return FlightObjective(self.trajectory, parallel=False, space=self.space, **self.flight, **self.scenario)
+
+    def held_out_seeds(self) -> list[int]:
+        """The scenario seeds of :attr:`evaluate` (a count k: ``HELD_OUT_SEED0 .. HELD_OUT_SEED0 + k - 1``)."""
+        seeds = self.evaluate.get("seeds", 20)
+        if isinstance(seeds, int) and not isinstance(seeds, bool):
+            if seeds < 1:
+                raise InvalidOption(f"evaluate seeds={seeds!r} (expected a count >= 1 or a list of seeds)")
+            return list(range(HELD_OUT_SEED0, HELD_OUT_SEED0 + seeds))
+        return [int(s) for s in seeds]
+
+    def evaluation_label(self, name: str) -> str:
+        """The key of one held-out evaluation in a result: the scenario and its seeds."""
+        seeds = self.held_out_seeds()
+        return f"{name}@{seeds[0]}-{seeds[-1]}x{len(seeds)}"
 
     @property
     def resolved_options(self) -> dict[str, Any]:
@@ -86,6 +120,9 @@ class RunSpec:
         flight setting (engine and model included, defaults filled in), the parameter ranges when overridden, and
         the state and checkpoint formats."""
         extra: dict[str, Any] = {"bounds": self.space.ranges()} if self.bounds else {}
+        if self.scenario:  # recorded only when set, so the keys of ideal runs are those of earlier versions
+            described = self.objective().describe()
+            extra["scenario"] = {k: described[k] for k in ("scenarios", "aggregate", "score") if k in described}
         return extra | {
             "key_version": KEY_VERSION,
             "tuner": self.tuner,
@@ -151,6 +188,7 @@ def _matches(stored: Any, spec: RunSpec) -> bool:
         and stored.get("options") == spec.resolved_options
         and flight == FlightConfig.from_kwargs(None, **spec.flight)
         and (stored.get("bounds") or {}) == dict(spec.bounds)
+        and not spec.scenario  # results of that layout were all made under the ideal conditions
     )
 
 
@@ -200,9 +238,13 @@ def run_one(spec: RunSpec, directory: str | os.PathLike[str]) -> dict[str, Any]:
         if not ok:
             raise InvalidState(f"{os.fspath(out)!r} does not hold the run {spec.key} (edited or corrupted?)")
         missing = [name for name in spec.transfer if name not in result.get("transfer", {})]
-        if missing:
+        unevaluated = [
+            n for n in _evaluation_names(spec) if spec.evaluation_label(n) not in result.get("evaluation", {})
+        ]
+        if missing or unevaluated:
             vector = np.asarray(result["best_vector"], dtype=np.float64)
             result.setdefault("transfer", {}).update(_transfer(spec, vector, missing))
+            result.setdefault("evaluation", {}).update(held_out_evaluation(spec, vector, unevaluated))
             write_json_atomic(out, result)
         return result
     ckpt = root / "checkpoints" / f"{spec.key}.json"
@@ -214,9 +256,13 @@ def run_one(spec: RunSpec, directory: str | os.PathLike[str]) -> dict[str, Any]:
     res = tune(tuner, spec.objective(), spec.budget, checkpoint=ckpt, resume=True, checkpoint_every=CHECKPOINT_EVERY_S)
     result = res.to_dict()
     result["transfer"] = _transfer(spec, res.best_vector, spec.transfer)
+    if spec.evaluate:
+        result["evaluation"] = held_out_evaluation(spec, res.best_vector, _evaluation_names(spec))
     result["spec"] = {
         "tuner": spec.tuner, "trajectory": spec.trajectory, "seed": spec.seed, "budget": spec.budget,
         "options": options, "flight": spec.flight, "transfer": list(spec.transfer), "bounds": dict(spec.bounds),
+        **({"scenario": dict(spec.scenario)} if spec.scenario else {}),
+        **({"evaluate": dict(spec.evaluate)} if spec.evaluate else {}),
     }  # fmt: skip
     result["fingerprint"] = spec.fingerprint
     result["key"] = spec.key
@@ -227,6 +273,47 @@ def run_one(spec: RunSpec, directory: str | os.PathLike[str]) -> dict[str, Any]:
 
 def _transfer(spec: RunSpec, vector: FloatArray, names: Sequence[str]) -> dict[str, Any]:
     return {name: spec.objective(name).flight(vector).metrics for name in names}
+
+
+def _evaluation_names(spec: RunSpec) -> list[str]:
+    names = spec.evaluate.get("scenarios", [])
+    return [names] if isinstance(names, str) else list(names)
+
+
+#: The tail a held-out evaluation's CVaR averages (the worst 20 % of its scenario seeds).
+CVAR_ALPHA = 0.2
+#: The metrics a held-out evaluation averages over its scenario seeds (beside the fitness figures).
+EVALUATION_METRICS = ("rmse", "roll_tv", "pitch_tv", "torque_tv", "rotor_rate_rms")
+
+
+def held_out_evaluation(spec: RunSpec, vector: FloatArray, names: Sequence[str]) -> dict[str, Any]:
+    """The best vector flown under each scenario of ``names`` at the held-out seeds (:meth:`RunSpec.held_out_seeds`).
+
+    Per scenario: every seed's fitness (eq. (35) on the true state), their mean, worst and CVaR at
+    :data:`CVAR_ALPHA`, the crashes, and the means of :data:`EVALUATION_METRICS`. Keyed by
+    :meth:`RunSpec.evaluation_label`.
+    """
+    from tuners.objective import parse_aggregate
+
+    seeds = spec.held_out_seeds()
+    out: dict[str, Any] = {}
+    for name in names:
+        objective = FlightObjective(
+            spec.trajectory, parallel=False, space=spec.space, **spec.flight, scenarios=[name], scenario_seeds=seeds
+        )
+        flights = objective.flights(np.asarray(vector, dtype=np.float64)[None, :])
+        fitness = np.array([f["fitness"] for f in flights], dtype=np.float64)
+        cvar = float(parse_aggregate(f"cvar:{CVAR_ALPHA:g}")(fitness[None, :])[0])
+        entry: dict[str, Any] = {
+            "scenario": name, "seeds": seeds, "fitness": fitness.tolist(), "mean": float(fitness.mean()),
+            "worst": float(fitness.max()), f"cvar_{CVAR_ALPHA:g}": cvar,
+            "crashes": int(sum(bool(f["crashed"]) for f in flights)),
+        }  # fmt: skip
+        for m in EVALUATION_METRICS:
+            vals = [f[m] for f in flights if isinstance(f.get(m), (int, float))]
+            entry[m] = float(np.mean(vals)) if vals else None
+        out[spec.evaluation_label(name)] = entry
+    return out
 
 
 def report_failures(results: Sequence[dict[str, Any]], log: Callable[[str], None]) -> None:
@@ -305,12 +392,15 @@ def init_worker() -> None:
 
 
 __all__ = [
+    "CVAR_ALPHA",
+    "HELD_OUT_SEED0",
     "KEY_VERSION",
     "PAPER_BUDGET",
     "RunSpec",
     "budget_options",
     "code_revision",
     "failure_summary",
+    "held_out_evaluation",
     "init_worker",
     "is_finished",
     "portable_command",

@@ -14,6 +14,8 @@ The spec (TOML)::
     seeds = 8                    # 8 seeds 0..7, or an explicit list [0, 3, 7]
     budget = 5000                # flights per run
     transfer = ["complex_helical"]   # fly each best vector there too (the paper's robustness table)
+    scenario = { scenarios = ["realistic"], scenario_seeds = 4, aggregate = "mean" }   # tune under these
+    evaluate = { scenarios = ["windy", "realistic"], seeds = 20 }   # fly each best vector at held-out seeds
     paper_tables = false         # true: also Tables 3-5 as the paper prints them (its figures beside), the manual
                                  #     PID and the hand-tuned default flown at the variant's settings
     sample_period = 0.01         # ... and any FlightConfig field: duration, dt, substeps, start, feedforward,
@@ -54,6 +56,7 @@ from quadmpc_env.config import FlightConfig
 from quadmpc_env.errors import InvalidConfig, QuadMPCError, unknown_name
 from tuners.errors import AllFlightsFailed
 from tuners.experiments.protocol import (
+    SCENARIO_KEYS,
     RunSpec,
     code_revision,
     init_worker,
@@ -67,6 +70,7 @@ from tuners.run import write_json_atomic
 #: Keys of ``[base]`` and ``[variants.NAME]`` besides the FlightConfig fields.
 STUDY_KEYS: tuple[str, ...] = (
     "tuners", "trajectories", "seeds", "budget", "options", "bounds", "transfer", "label", "paper_tables",
+    "scenario", "evaluate",
 )  # fmt: skip
 #: FlightConfig fields a spec may set (``model`` is set through a scenario's plant, not here).
 FLIGHT_KEYS: tuple[str, ...] = tuple(f for f in FlightConfig.field_names() if f != "model")
@@ -74,6 +78,8 @@ CLAIM_KEYS: tuple[str, ...] = ("claim", "tables", "alpha", "label")
 STATISTICS: tuple[str, ...] = ("mean", "median", "best")
 CLAIM = re.compile(r"^\s*(\S+)\s*<\s*(\S+)\s+on\s+(\w+)\s*$")
 TRANSFER_SEP = "->"
+#: ``traj@scenario``: the table of a held-out evaluation (the best vectors flown under ``scenario``).
+EVAL_SEP = "@"
 
 
 class InvalidSpec(InvalidConfig):
@@ -112,18 +118,28 @@ class Variant:
     label: str = ""
     overrides: dict[str, Any] = field(default_factory=dict)
     paper_tables: bool = False
+    scenario: dict[str, Any] = field(default_factory=dict)
+    evaluate: dict[str, Any] = field(default_factory=dict)
 
     def specs(self) -> list[RunSpec]:
         """Every run of the variant, seed first (a stopped study holds complete sets of its first seeds)."""
         return [
             RunSpec(t, tr, s, self.budget, options=dict(self.options.get(t, {})), flight=dict(self.flight),
-                    transfer=self.transfer, bounds=dict(self.bounds))
+                    transfer=self.transfer, bounds=dict(self.bounds), scenario=dict(self.scenario),
+                    evaluate=dict(self.evaluate))
             for s in self.seeds for tr in self.trajectories for t in self.tuners
         ]  # fmt: skip
 
     def tables(self) -> list[str]:
-        """The tables the variant reports: each tuned-on trajectory, then each ``trajectory->transfer``."""
-        return [*self.trajectories, *(f"{tr}{TRANSFER_SEP}{x}" for tr in self.trajectories for x in self.transfer)]
+        """The tables the variant reports: each tuned-on trajectory, then each ``trajectory->transfer``, then each
+        ``trajectory@scenario`` (the mean fitness of the best vector at the held-out scenario seeds)."""
+        evaluated = self.evaluate.get("scenarios", [])
+        evaluated = [evaluated] if isinstance(evaluated, str) else list(evaluated)
+        return [
+            *self.trajectories,
+            *(f"{tr}{TRANSFER_SEP}{x}" for tr in self.trajectories for x in self.transfer),
+            *(f"{tr}{EVAL_SEP}{x}" for tr in self.trajectories for x in evaluated),
+        ]
 
 
 @dataclass(frozen=True)
@@ -197,16 +213,33 @@ def _variant(name: str, settings: dict[str, Any], overrides: dict[str, Any]) -> 
     paper_tables = settings.get("paper_tables", False)
     if not isinstance(paper_tables, bool):
         raise InvalidSpec(f"{where} paper_tables={paper_tables!r}: expected true or false")
+    scenario, evaluate = settings.get("scenario", {}), settings.get("evaluate", {})
+    if not isinstance(scenario, dict) or not set(scenario) <= SCENARIO_KEYS:
+        raise InvalidSpec(
+            f"{where} scenario={scenario!r}: expected a table with some of {sorted(SCENARIO_KEYS)} "
+            '(e.g. { scenarios = ["realistic"], scenario_seeds = 4 })'
+        )
+    if (
+        not isinstance(evaluate, dict)
+        or not set(evaluate) <= {"scenarios", "seeds"}
+        or (evaluate and "scenarios" not in evaluate)
+    ):
+        raise InvalidSpec(
+            f"{where} evaluate={evaluate!r}: expected a table {{ scenarios = [names], seeds = count }} "
+            "(the best vector flown at held-out scenario seeds)"
+        )
     return Variant(
         name=name, tuners=tuners, trajectories=trajectories, seeds=seeds, budget=int(budget), flight=flight,
         options={k: dict(v) for k, v in options.items()}, bounds=dict(bounds), transfer=transfer,
         label=str(settings.get("label", "")), overrides=overrides, paper_tables=paper_tables,
+        scenario=dict(scenario), evaluate=dict(evaluate),
     )  # fmt: skip
 
 
 def _check_variant(v: Variant) -> None:
     """Everything a run would refuse, refused now (names, options, bounds, flight settings)."""
     from quadmpc_env.params import MPC_PID_SPACE
+    from quadmpc_env.scenarios import get as get_scenario
     from quadmpc_env.trajectories import get as get_trajectory
     from tuners.registry import make_tuner
 
@@ -218,6 +251,11 @@ def _check_variant(v: Variant) -> None:
         for tr in v.trajectories:
             config.n_steps(get_trajectory(tr).duration)
         MPC_PID_SPACE.with_bounds(v.bounds)
+        for spec in v.specs()[:1]:  # scenario names, seeds and aggregate; the held-out seeds
+            spec.objective()
+            spec.held_out_seeds()
+            for name in spec.evaluate.get("scenarios", []):
+                get_scenario(name)
         for t in v.tuners:
             make_tuner(t, seed=0, budget=v.budget, **v.options.get(t, {}))
         extra = sorted(set(v.options) - set(v.tuners))

@@ -45,16 +45,21 @@ HOLDS, REVERSED, NOT_SIGNIFICANT, TOO_FEW = "holds", "reversed", "not significan
 
 def table_samples(variant: Variant, table: str, root: Path) -> tuple[dict[str, list[float]], dict[str, int]]:
     """Per tuner, the finished runs' fitness on ``table`` (seed order), and how many of them diverged there."""
-    from tuners.experiments.study import TRANSFER_SEP
+    from tuners.experiments.study import EVAL_SEP, TRANSFER_SEP
 
     traj, _, transfer = table.partition(TRANSFER_SEP)
+    traj, _, evaluated = traj.partition(EVAL_SEP)
     values: dict[str, list[float]] = {t: [] for t in variant.tuners}
     crashed: dict[str, int] = dict.fromkeys(variant.tuners, 0)
     for spec in variant.specs():
         if spec.trajectory != traj or not is_finished(spec, root):
             continue
         r = run_one(spec, root)
-        if transfer:
+        if evaluated:
+            e = r["evaluation"][spec.evaluation_label(evaluated)]
+            values[spec.tuner].append(float(e["mean"]))
+            crashed[spec.tuner] += int(e["crashes"] > 0)
+        elif transfer:
             m = r["transfer"][transfer]
             values[spec.tuner].append(float(m["fitness"]))
             crashed[spec.tuner] += int(bool(m.get("crashed")))

@@ -53,7 +53,10 @@ from sqlalchemy.pool import ConnectionPoolEntry
 
 from tuners.errors import BackendUnavailable, InvalidOption
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+#: Columns added since a schema version: ``version -> [(table, column, SQL type)]``; a store of an earlier
+#: version gets them on start (``create_schema``), its rows keeping NULL (the ideal conditions).
+MIGRATIONS: dict[int, list[tuple[str, str, str]]] = {2: [("jobs", "scenario", "JSON")]}
 #: What to install for a ``postgresql+psycopg://`` store (psycopg is in the ``postgres`` extra, not ``service``).
 POSTGRES_HINT = "pip install 'quadmpc[postgres]'"
 
@@ -75,6 +78,7 @@ jobs = Table(
     Column("trajectory", String(64), nullable=False),
     Column("waypoints", JSON),
     Column("duration", Float),
+    Column("scenario", JSON),
     Column("evaluations", Integer, nullable=False, default=0),
     Column("generations", Integer, nullable=False, default=0),
     Column("batches", Integer, nullable=False, default=0),
@@ -243,7 +247,13 @@ def create_schema(engine: Engine) -> None:
         if row is None:
             conn.execute(meta.insert().values(key="schema_version", value=str(SCHEMA_VERSION)))
         elif row.value != str(SCHEMA_VERSION):
-            raise RuntimeError(f"the store has schema version {row.value}, this quadmpc expects {SCHEMA_VERSION}")
+            version = int(row.value) if row.value.isdigit() else -1
+            if not 1 <= version < SCHEMA_VERSION:
+                raise RuntimeError(f"the store has schema version {row.value}, this quadmpc expects {SCHEMA_VERSION}")
+            for v in range(version + 1, SCHEMA_VERSION + 1):
+                for table, column, sql_type in MIGRATIONS.get(v, []):
+                    conn.exec_driver_sql(f"ALTER TABLE {table} ADD COLUMN {column} {sql_type}")
+            conn.execute(meta.update().where(meta.c.key == "schema_version").values(value=str(SCHEMA_VERSION)))
 
 
 __all__ = [

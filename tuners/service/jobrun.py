@@ -61,6 +61,7 @@ class JobSpec:
     trajectory: str
     waypoints: Mapping[str, Any] | None = None
     duration: float | None = None
+    scenario: Mapping[str, Any] | None = None
 
     @classmethod
     def from_row(cls, row: Mapping[str, Any]) -> JobSpec:
@@ -72,10 +73,11 @@ class JobSpec:
             trajectory=str(row["trajectory"]),
             waypoints=None if row.get("waypoints") is None else dict(row["waypoints"]),
             duration=None if row.get("duration") is None else float(row["duration"]),
+            scenario=None if row.get("scenario") is None else dict(row["scenario"]),
         )
 
     def objective(self) -> JobObjective:
-        return JobObjective(self.trajectory, self.waypoints, self.duration)
+        return JobObjective(self.trajectory, self.waypoints, self.duration, scenario=self.scenario)
 
     def new_tuner(self) -> Tuner:
         """The job's tuner, fresh: its options over the method's budget-sized ones (``make_tuner(budget=)``).
@@ -106,10 +108,12 @@ class JobObjective:
         duration: float | None = None,
         *,
         parallel: bool = True,
+        scenario: Mapping[str, Any] | None = None,
     ) -> None:
         self.trajectory = trajectory
         self.waypoints = None if waypoints is None else dict(waypoints)
         self.duration = duration
+        self.scenario = None if scenario is None else dict(scenario)
         self.parallel = parallel
         self._built: FlightObjective | None = None
 
@@ -118,6 +122,12 @@ class JobObjective:
         if self._built is None:
             traj: str | Trajectory = self.trajectory if self.waypoints is None else waypoint_trajectory(self.waypoints)
             overrides: dict[str, Any] = {} if self.duration is None else {"duration": self.duration}
+            if self.scenario is not None:  # the job body's {name, seeds, aggregate}
+                overrides |= {
+                    "scenarios": [self.scenario["name"]],
+                    "scenario_seeds": int(self.scenario.get("seeds", 1)),
+                    "aggregate": self.scenario.get("aggregate", "mean"),
+                }
             self._built = FlightObjective(traj, parallel=self.parallel, **overrides)
         return self._built
 
@@ -128,7 +138,7 @@ class JobObjective:
         return self.evaluate(X).fitness
 
     def for_worker(self) -> JobObjective:
-        return JobObjective(self.trajectory, self.waypoints, self.duration, parallel=False)
+        return JobObjective(self.trajectory, self.waypoints, self.duration, parallel=False, scenario=self.scenario)
 
     def describe(self) -> dict[str, Any]:
         return self.flight_objective.describe()
@@ -139,10 +149,14 @@ class JobObjective:
             "waypoints": self.waypoints,
             "duration": self.duration,
             "parallel": self.parallel,
+            "scenario": self.scenario,
         }
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__init__(state["trajectory"], state["waypoints"], state["duration"], parallel=state["parallel"])  # type: ignore[misc]
+        self.__init__(  # type: ignore[misc]
+            state["trajectory"], state["waypoints"], state["duration"], parallel=state["parallel"],
+            scenario=state.get("scenario"),
+        )  # fmt: skip
 
     def __repr__(self) -> str:
         return f"JobObjective(trajectory={self.trajectory!r}, duration={self.duration!r})"

@@ -6,8 +6,8 @@ schema is one the server accepts (and schema-driven clients and fuzzers such as 
 
 * an optional query or header parameter is absent or a value, never ``null`` (a header cannot carry a JSON
   ``null``; ``Last-Event-ID: null`` is not an event id), so its ``null`` branch is dropped;
-* ``tuner`` and ``trajectory`` are enums of the names this server knows, and each tuner's ``options`` are
-  limited to the options it declares (``GET /v1/tuners``); ``budget`` is capped at the server's
+* ``tuner``, ``trajectory`` and a job's ``scenario.name`` are enums of the names this server knows, and each
+  tuner's ``options`` are limited to the options it declares (``GET /v1/tuners``); ``budget`` is capped at the server's
   ``max_budget``;
 * a job gives exactly one of ``trajectory`` and ``waypoints``; an evaluation at most one of ``params`` and
   ``vector`` and at most one of ``trajectory`` and ``waypoints`` (``null`` counts as not given, as on the
@@ -205,6 +205,11 @@ def published_schema(app: FastAPI, config: ServiceConfig) -> dict[str, Any]:
         _job_create(schemas["JobCreate"], config)
     if "EvaluateRequest" in schemas:
         _evaluate_request(schemas["EvaluateRequest"])
+    if "ScenarioBody" in schemas:  # the named scenarios this server knows
+        from quadmpc_env.scenarios import NAMES as SCENARIOS
+
+        name = schemas["ScenarioBody"]["properties"]["name"]
+        schemas["ScenarioBody"]["properties"]["name"] = {**name, "enum": list(SCENARIOS)}
     return doc
 
 

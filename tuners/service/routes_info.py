@@ -21,6 +21,7 @@ from tuners.service.schemas import (
     Health,
     LeaderboardEntry,
     ParameterInfo,
+    ScenarioInfo,
     TrajectoryInfo,
     TunerInfo,
 )
@@ -107,6 +108,13 @@ def list_trajectories() -> list[TrajectoryInfo]:
         t = trajectories.get(name)
         out.append(TrajectoryInfo(name=name, duration=float(t.duration), description=t.description))
     return out
+
+
+@router.get("/scenarios", response_model=list[ScenarioInfo], tags=["catalogue"], summary="Named flight conditions")
+def list_scenarios() -> list[ScenarioInfo]:
+    from quadmpc_env import scenarios
+
+    return [ScenarioInfo(name=n, settings=scenarios.get(n).to_dict()) for n in scenarios.NAMES]
 
 
 @router.get("/parameters", response_model=list[ParameterInfo], tags=["catalogue"], summary="The 28 parameters")

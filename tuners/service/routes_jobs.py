@@ -65,7 +65,16 @@ def _job_spec(body: JobCreate, svc: ServiceState) -> dict[str, Any]:
         "trajectory": body.trajectory if body.waypoints is None else WAYPOINTS,
         "waypoints": None if body.waypoints is None else body.waypoints.model_dump(),
         "duration": body.duration,
+        "scenario": None if body.scenario is None else body.scenario.model_dump(),
     }
+    if body.scenario is not None:
+        from quadmpc_env.scenarios import NAMES as SCENARIOS
+
+        if body.scenario.name not in SCENARIOS:
+            raise invalid(
+                ("body", "scenario", "name"),
+                f"unknown scenario {body.scenario.name!r} (expected one of {', '.join(SCENARIOS)}; GET /v1/scenarios)",
+            )
     job = JobSpec.from_row(spec)
     try:
         tuner = job.new_tuner()

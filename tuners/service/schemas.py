@@ -110,6 +110,28 @@ class Strict(BaseModel):
     model_config = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
 
 
+#: Most scenario seeds a job's evaluation flies (each evaluation is that many flights).
+MAX_SCENARIO_SEEDS = 16
+
+
+class ScenarioBody(Strict):
+    """The conditions a job tunes under (``quadmpc_env.scenarios``; docs/scenarios.md).
+
+    Attributes:
+        name: a named scenario (``GET /v1/scenarios``): ``nominal``, ``windy``, ``gusty``, ``noisy``, ``mismatch``,
+            ``actuated`` or ``realistic``.
+        seeds: each evaluation flies the scenario at seeds ``0 .. seeds - 1`` (each a flight of the budget's count:
+            the budget counts evaluations).
+        aggregate: how one evaluation's flights combine: ``mean``, ``worst`` or ``cvar:ALPHA`` (0 < ALPHA <= 1).
+    """
+
+    name: Annotated[str, StringConstraints(pattern=r"^[a-z][a-z0-9_]{0,31}$")]
+    seeds: Annotated[int, Field(ge=1, le=MAX_SCENARIO_SEEDS), BeforeValidator(_whole)] = 1
+    aggregate: Annotated[
+        str, StringConstraints(pattern=r"^(mean|worst|cvar:(0(\.[0-9]{1,6})?|1(\.0{1,6})?|0?\.[0-9]{1,6}))$")
+    ] = "mean"
+
+
 class Waypoints(Strict):
     """A trajectory through points: a clamped cubic spline from rest to rest (``Trajectory.from_waypoints``).
 
@@ -155,6 +177,8 @@ class JobCreate(Strict):
             all 28 parameters to physical values (a parameter file), or a normalized vector (28 numbers in
             [-1, 1]); recorded as the tuner option ``x0``. Only for tuners with that option (``GET /v1/tuners``).
         duration: flight length [s]; default the trajectory's.
+        scenario: the conditions to tune under (wind, turbulence, motors, sensors, mismatch); default the paper's
+            ideal flight. Each evaluation then flies ``scenario.seeds`` flights.
         name: a label for you.
         idempotency_key: a retry with the same key (and the same body) returns the job created first;
             also accepted as the ``Idempotency-Key`` header.
@@ -168,6 +192,7 @@ class JobCreate(Strict):
     options: Annotated[dict[OptionName, OptionValue], Field(max_length=MAX_OPTIONS)] = Field(default_factory=dict)
     init: Init | None = None
     duration: Annotated[float, Field(gt=0, le=MAX_DURATION, allow_inf_nan=False)] | None = None
+    scenario: ScenarioBody | None = None
     name: Label | None = None
     idempotency_key: IdempotencyKey | None = None
 
@@ -195,6 +220,7 @@ class JobOut(BaseModel):
     trajectory: str
     waypoints: Waypoints | None
     duration: float | None
+    scenario: ScenarioBody | None = None
     budget: int
     seed: int
     options: dict[str, Any]
@@ -305,6 +331,11 @@ class TrajectoryInfo(BaseModel):
     name: str
     duration: float
     description: str
+
+
+class ScenarioInfo(BaseModel):
+    name: str
+    settings: dict[str, Any] = Field(description="the Scenario's fields (quadmpc_env.Scenario.to_dict())")
 
 
 class ParameterInfo(BaseModel):

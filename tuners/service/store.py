@@ -206,6 +206,7 @@ class JobStore:
                 "trajectory": spec["trajectory"],
                 "waypoints": spec.get("waypoints"),
                 "duration": spec.get("duration"),
+                "scenario": spec.get("scenario"),
                 "evaluations": 0,
                 "generations": 0,
                 "batches": 0,

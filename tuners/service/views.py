@@ -8,7 +8,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from quadmpc_env.params import N_PARAMS, decode
-from tuners.service.schemas import FailureOut, JobOut, LeaderboardEntry, Waypoints, finite_or_none
+from tuners.service.schemas import FailureOut, JobOut, LeaderboardEntry, ScenarioBody, Waypoints, finite_or_none
 
 
 def iso(t: float | None) -> str | None:
@@ -48,6 +48,7 @@ def job_view(row: Mapping[str, Any]) -> JobOut:
         trajectory=str(row["trajectory"]),
         waypoints=None if row.get("waypoints") is None else Waypoints.model_validate(row["waypoints"]),
         duration=row.get("duration"),
+        scenario=None if row.get("scenario") is None else ScenarioBody.model_validate(row["scenario"]),
         budget=budget,
         seed=int(row["seed"]),
         options=dict(row.get("options") or {}),
