@@ -62,3 +62,46 @@ def test_recorded_commands_are_portable(argv: list[str], shown: str, tmp_path: P
     monkeypatch.chdir(tmp_path)
     assert portable_command(argv) == shown
     assert portable_command(["x", "--out", str(tmp_path / "sub" / "d")]) == "quadmpc x --out sub/d"
+
+
+#: What each package may import from this project (docs/architecture.md, "What each folder may import").
+ALLOWED_IMPORTS: dict[str, set[str]] = {
+    "quadmpc_env": set(),
+    "baselines": {"quadmpc_env"},
+    "tuners": {"quadmpc_env", "tuners.methods"},  # the core; the registry names the built-in methods
+    "tuners.methods": {"quadmpc_env", "tuners"},
+    "tuners.adapters": {"quadmpc_env", "tuners"},
+    "tuners.rl": {"quadmpc_env", "tuners", "tuners.adapters"},
+    "tuners.experiments": {"quadmpc_env", "tuners", "baselines"},
+    "tuners.service": {"quadmpc_env", "tuners"},
+    "tuners.cli": {"quadmpc_env", "tuners", "tuners.experiments", "tuners.service", "tuners.rl"},
+}
+FAMILIES = ("methods", "adapters", "rl", "experiments", "service", "cli")
+
+
+def _group(parts: tuple[str, ...]) -> str:
+    if parts[0] == "tuners" and len(parts) > 1 and parts[1] in FAMILIES:
+        return f"tuners.{parts[1]}"
+    return parts[0]
+
+
+def test_each_package_imports_only_what_the_architecture_allows() -> None:
+    import ast
+
+    offenders = []
+    for package in ("quadmpc_env", "tuners", "baselines"):
+        for path in (ROOT / package).rglob("*.py"):
+            rel = path.relative_to(ROOT)
+            here = _group(rel.parts)
+            for node in ast.walk(ast.parse(path.read_text())):
+                names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+                if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                    names = [node.module]
+                for name in names:
+                    parts = tuple(name.split("."))
+                    if parts[0] not in ("quadmpc_env", "tuners", "baselines", "examples"):
+                        continue
+                    there = _group(parts)
+                    if there != here and there not in ALLOWED_IMPORTS[here]:
+                        offenders.append(f"{rel}: imports {name} ({here} may import {sorted(ALLOWED_IMPORTS[here])})")
+    assert not offenders, "\n".join(offenders)
