@@ -479,6 +479,8 @@ def _mean_metrics(group: list[dict[str, Any]]) -> dict[str, Any]:
         elif key == "crash_time":
             times = [v for v in vals if v is not None]
             out[key] = min(times) if times else None
+        elif key in ("scenario", "scenario_seed"):  # labels, not quantities: kept when the flights share one
+            out[key] = vals[0] if all(v == vals[0] for v in vals) else None
         elif all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
             out[key] = float(np.mean([float(cast(float, v)) for v in vals]))
         else:
