@@ -66,3 +66,10 @@ def test_the_python_snippet_of_using_the_environment_runs(capsys: pytest.Capture
     exec(compile(snippet, "README.md", "exec"), {})
     fitness, rmse, crashed = capsys.readouterr().out.split()[:3]
     assert float(fitness) > 0 and float(rmse) > 0 and crashed == "False"
+
+
+def test_the_python_snippet_of_realistic_conditions_runs(capsys: pytest.CaptureFixture[str]) -> None:
+    snippet = next(b for b in _blocks("python") if "scenarios.get" in b)
+    exec(compile(snippet, "README.md", "exec"), {})
+    fitness, roll_tv, torque_tv = (float(v) for v in capsys.readouterr().out.split()[:3])
+    assert fitness > 0 and roll_tv > 0 and torque_tv > 0
