@@ -104,3 +104,46 @@ def test_single_and_multi_objective_mismatches_are_refused_before_flying() -> No
     with pytest.raises(InvalidOption, match="at least 2"):
         make_tuner("optuna-nsga2", objectives=1)
     assert math.isfinite(multi(X0).sum())
+
+
+def test_sed_plus_effort_adds_the_documented_weights_on_the_chatter_metrics() -> None:
+    from tuners.objective import EFFORT_WEIGHTS
+
+    sed = FlightObjective("spiral", **SHORT).evaluate(X0)
+    effort = FlightObjective("spiral", objective="sed+effort", **SHORT)
+    ev = effort.evaluate(X0)
+    n = effort.n_samples
+    for m_sed, m, f in zip(sed.metrics, ev.metrics, ev.fitness, strict=True):
+        extra = sum(w * m[k] for k, w in EFFORT_WEIGHTS.items()) * n
+        assert f == pytest.approx(m_sed["fitness"] + extra, rel=1e-12)
+        assert m["sed"] == m_sed["fitness"] and extra > 0
+    assert {"roll_tv", "pitch_tv", "torque_tv"} <= set(EFFORT_WEIGHTS)
+
+
+def test_scenario_objectives_fly_each_vector_once_per_scenario_seed_and_aggregate() -> None:
+    from quadmpc_env import fly, scenarios
+
+    obj = FlightObjective("spiral", scenarios=["windy", "noisy"], scenario_seeds=[0, 5], aggregate="worst", **SHORT)
+    assert obj.flights_per_evaluation == 4
+    ev = obj.evaluate(X0)
+    for row, x in enumerate(X0):
+        singles = [fly(x, "spiral", scenario=scenarios.get(n).with_seed(s), **SHORT).fitness
+                   for n in ("windy", "noisy") for s in (0, 5)]  # fmt: skip
+        assert ev.fitness[row] == max(singles)  # bit for bit: a batch flies what single flights fly
+        assert ev.metrics[row]["sed"] == pytest.approx(np.mean(singles)) and ev.metrics[row]["scenarios"] == 4
+    mean = FlightObjective("spiral", scenarios=["windy", "noisy"], scenario_seeds=[0, 5], **SHORT)(X0)
+    assert np.all(mean <= ev.fitness)  # the mean of four flights never exceeds their worst
+    assert obj.describe()["aggregate"] == "worst" and len(obj.describe()["scenarios"]) == 4
+    # the ideal objective is untouched by the scenario machinery
+    np.testing.assert_array_equal(FlightObjective("spiral", scenarios=["nominal"], **SHORT)(X0),
+                                  FlightObjective("spiral", **SHORT)(X0))  # fmt: skip
+
+
+def test_a_scenario_run_is_reproducible_and_differs_from_the_ideal_one() -> None:
+    kw = {"scenarios": ["realistic"], "scenario_seeds": 2, **SHORT}
+    a = tune(make_tuner("random", seed=3), FlightObjective("spiral", **kw), budget=8)
+    b = tune(make_tuner("random", seed=3), FlightObjective("spiral", **kw), budget=8)
+    ideal = tune(make_tuner("random", seed=3), FlightObjective("spiral", **SHORT), budget=8)
+    assert a.best_fitness == b.best_fitness and a.best_vector.tolist() == b.best_vector.tolist()
+    assert a.best_fitness != ideal.best_fitness
+    assert json.loads(json.dumps(a.to_dict()))["objective"]["scenarios"][0]["name"] == "realistic"

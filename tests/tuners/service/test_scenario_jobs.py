@@ -32,7 +32,7 @@ def idle(tmp_path: Path) -> Iterator[Any]:
 
 def test_a_scenario_job_gives_the_result_of_the_same_local_run(client: Any) -> None:
     scenario = {"name": "realistic", "seeds": 2, "aggregate": "worst"}
-    body = {**SMALL_JOB, "tuner": "random", "budget": 12, "scenario": scenario}
+    body = {**SMALL_JOB, "tuner": "random", "options": {}, "budget": 12, "scenario": scenario}
     job = client.post("/v1/jobs", json=body, headers=AUTH).json()
     assert job["scenario"] == scenario
 
