@@ -7,12 +7,14 @@ from __future__ import annotations
 
 from importlib import metadata as _metadata
 
+from quadmpc_env import scenarios
 from quadmpc_env._moved import install as _install_moved
 from quadmpc_env.config import FlightConfig
 from quadmpc_env.envs import QuadMPCTuneEnv, QuadMPCTuneVectorEnv, register_envs
 from quadmpc_env.flight import BatchResult, Flight, fly, fly_batch
 from quadmpc_env.model import QuadrotorModel
 from quadmpc_env.params import DEFAULT_PARAMS, PARAM_NAMES, ControllerParams, decode, encode
+from quadmpc_env.scenario import Gust, Scenario, scale_model
 from quadmpc_env.trajectories import Trajectory
 
 try:  # one version source: the installed distribution's metadata (pyproject.toml)
@@ -36,12 +38,16 @@ __all__ = [
     "ControllerParams",
     "Flight",
     "FlightConfig",
+    "Gust",
     "QuadMPCTuneEnv",
     "QuadMPCTuneVectorEnv",
     "QuadrotorModel",
+    "Scenario",
     "Trajectory",
     "decode",
     "encode",
     "fly",
     "fly_batch",
+    "scale_model",
+    "scenarios",
 ]

@@ -2,7 +2,8 @@
 
 A control period at ``t_k = k dt``:
 
-1. :func:`observe`: the controllers' view ``y`` of the plant state ``x`` (exact today);
+1. :func:`observe`: the controllers' view ``y`` of the plant state ``x`` (exact, or under a scenario noisy and
+   delayed: ``realism.sense``);
 2. :func:`altitude_qp`: the altitude QP of eqs. (12)-(16); the engine solves it; :func:`thrust` applies the
    first move (eq. (17)) -> U1;
 3. :func:`planar_qp`: the x and y QPs of eqs. (18)-(20) with that U1; the engine solves them -> u_x, u_y
@@ -11,9 +12,10 @@ A control period at ``t_k = k dt``:
    angular accelerations;
 5. :func:`apply_inputs`: :func:`torques` (eq. (26), ``U2..U4 = I u``), then :func:`saturate` (the limits of
    section 3.2) -> the U held over the period;
-6. :func:`plant_step`: RK4 of eq. (6) over ``[t_k, t_k+1]``;
-7. :func:`measure`: the state at ``t_k+1``: :func:`track_error` (its eq. (35) sample), then :func:`divergence`
-   -> a status.
+6. :func:`plant_step`: RK4 of eq. (6) over ``[t_k, t_k+1]`` (under a scenario in moving air, with rotor
+   dynamics: ``realism.scenario_plant_step``);
+7. :func:`measure`: the true state at ``t_k+1``: :func:`track_error` (its eq. (35) sample), the effort metrics
+   (:func:`effort`), then :func:`divergence` -> a status.
 
 The compiled engine (``numba_engine.py``), the OSQP reference path (``osqp_engine.py``) and the PID cascade
 (``pid_cascade.py``, which replaces steps 2-3) run exactly these kernels; the engines differ only in the QP
@@ -43,20 +45,27 @@ from quadmpc_env.config import (
     C_Y0,
     C_Z0,
 )  # fmt: skip
-from quadmpc_env.model import M_G, M_IX, M_IY, M_IZ, M_M, rk4_step
+from quadmpc_env.model import M_G, M_IX, M_IY, M_IZ, M_M, rk4_calm, rotor_speed_tuple
 from quadmpc_env.mpc import REF_P, REF_V, altitude_problem, attitude_references, planar_problem, prediction_matrices
 from quadmpc_env.params import PARAM_NAMES
 from quadmpc_env.pid import pid_coefficients, pid_step
+from quadmpc_env.realism import X_AIR, X_ROTORS, X_SENSE, hover_rotor_speed, scenario_plant_step, sense
 from quadmpc_env.work import (
     A_FALLBACKS,
     A_LAST_ERR,
     A_MAX_ERR,
     A_N_SAMPLES,
     A_N_SAT,
+    A_PREV_OM1,
+    A_PREV_PHI,
+    A_PREV_U2,
     A_SUM_ERR,
     A_SUM_ERR2,
+    A_SUM_ROTOR_RATE2,
     A_SUM_THRUST2,
     A_SUM_TORQUE2,
+    A_TV_PHI,
+    A_TV_TORQUE,
     K_HOVER_THRUST,
     K_N_TOTAL_SAMPLES,
     K_THRUST_SATURATED,
@@ -110,6 +119,7 @@ check_layout(globals(), "P_", PARAM_NAMES)
 RESULT_NAMES: tuple[str, ...] = (
     "fitness", "rmse", "max_error", "final_error", "mean_error", "thrust_rms", "torque_rms",
     "saturated_fraction", "qp_fallbacks", "status", "crash_time", "steps", "samples",
+    "roll_tv", "pitch_tv", "yaw_tv", "torque_tv", "rotor_rate_rms",
 )  # fmt: skip
 N_RESULT = len(RESULT_NAMES)
 R_FITNESS = RESULT_NAMES.index("fitness")
@@ -125,6 +135,11 @@ R_STATUS = RESULT_NAMES.index("status")
 R_CRASH_TIME = RESULT_NAMES.index("crash_time")
 R_STEPS = RESULT_NAMES.index("steps")
 R_SAMPLES = RESULT_NAMES.index("samples")
+R_ROLL_TV = RESULT_NAMES.index("roll_tv")  # pitch, yaw follow
+R_PITCH_TV = RESULT_NAMES.index("pitch_tv")
+R_YAW_TV = RESULT_NAMES.index("yaw_tv")
+R_TORQUE_TV = RESULT_NAMES.index("torque_tv")
+R_ROTOR_RATE_RMS = RESULT_NAMES.index("rotor_rate_rms")
 check_layout(globals(), "R_", RESULT_NAMES)
 
 #: Divergence status codes, by the reason a flight stopped ('' for a completed flight); ``S_*`` index it.
@@ -163,11 +178,15 @@ def control_horizon(pv: FloatArray) -> int:
 
 @inline_kernel
 def initial_state(w: FlightWork) -> None:
-    """Level, yaw 0, rates 0; at rest at the start position, or at the reference's position and velocity at t = 0."""
+    """Level, yaw 0, rates 0; at rest at the start position, or at the reference's position and velocity at t = 0;
+    the rotors at the true plant's hover speed (``realism.hover_rotor_speed``)."""
     x = w.x
     cfg = w.cfg
-    for i in range(x.shape[0]):
+    for i in range(12):
         x[i] = 0.0
+    om = hover_rotor_speed(w.plant, w.scn)
+    for i in range(12, x.shape[0]):
+        x[i] = om
     if int(cfg[C_START]) == START_REFERENCE:
         for i in range(3):
             x[i] = w.ref[0, REF_P + i]
@@ -199,12 +218,17 @@ def start_flight(w: FlightWork) -> None:
         w.acc[i] = 0.0
     for i in range(4):
         w.u[i] = 0.0
+        w.ua[i] = 0.0
     for i in range(3):
         w.att[i] = 0.0
     w.k[K_HOVER_THRUST] = w.plant[M_M] * w.plant[M_G]
     w.k[K_THRUST_SATURATED] = pv[P_U1B] * (1.0 - 1e-12)
     w.k[K_N_TOTAL_SAMPLES] = int(cfg[C_NSTEPS]) // int(cfg[C_SAMPLE_EVERY])
     initial_state(w)
+    for i in range(4):  # the rates of the effort metrics start from the initial state (torques: zero)
+        w.acc[A_PREV_OM1 + i] = w.x[12 + i]
+    for i in range(3):
+        w.acc[A_PREV_PHI + i] = w.x[3 + i]
 
 
 @inline_kernel
@@ -220,10 +244,14 @@ def start_mpc(w: FlightWork) -> None:
 
 
 @inline_kernel
-def observe(w: FlightWork) -> None:
-    """The state the controllers see this period: the plant state, exactly (no sensor model yet)."""
-    for i in range(w.y.shape[0]):
-        w.y[i] = w.x[i]
+def observe(w: FlightWork, k: int) -> None:
+    """The state the controllers see in period k: the plant state, exactly, or the scenario's measurement of it
+    (``realism.sense``: noisy, delayed)."""
+    if w.scn[X_SENSE] == 0.0:
+        for i in range(w.y.shape[0]):
+            w.y[i] = w.x[i]
+    else:
+        sense(w, k)
 
 
 @inline_kernel
@@ -310,9 +338,26 @@ def apply_inputs(w: FlightWork, u1: float, a_phi: float, a_theta: float, a_psi: 
 
 
 @inline_kernel
-def plant_step(w: FlightWork) -> None:
-    """The plant over one control period: RK4 of eq. (6) with ``w.u`` held (``substeps`` steps of dt/substeps)."""
-    rk4_step(w.x, w.u, w.cfg[C_DT], int(w.cfg[C_SUBSTEPS]), w.plant, w.rk)
+def plant_step(w: FlightWork, k: int) -> None:
+    """The plant over control period k: RK4 of eq. (6) with ``w.u`` held (``substeps`` steps of dt/substeps),
+    or under a scenario with moving air or rotor dynamics ``realism.scenario_plant_step``.
+
+    Either way ``w.ua`` gets the inputs applied at the end of the period and ``w.x[12:16]`` the rotor speeds
+    (for an ideal plant, those eq. (7) inverted gives for ``w.u``: the speeds of the gyroscopic term).
+    """
+    x = w.x
+    if w.scn[X_AIR] == 0.0 and w.scn[X_ROTORS] == 0.0:
+        u = w.u
+        o1, o2, o3, o4 = rotor_speed_tuple(u, w.plant)
+        rk4_calm(x, u, o1 - o2 + o3 - o4, w.cfg[C_DT], int(w.cfg[C_SUBSTEPS]), w.plant, w.rk)
+        x[12] = o1
+        x[13] = o2
+        x[14] = o3
+        x[15] = o4
+        for i in range(4):
+            w.ua[i] = u[i]
+    else:
+        scenario_plant_step(w, k)
 
 
 @inline_kernel
@@ -351,13 +396,38 @@ def divergence(w: FlightWork, err: float) -> int:
 
 
 @inline_kernel
+def effort(w: FlightWork) -> None:
+    """Accumulate the effort metrics of the period just flown, on the true state: the total variations of roll,
+    pitch, yaw (``|angle(t_k+1) - angle(t_k)|``) and of the applied torques U2..U4, and the squared rotor-speed
+    rates ``((Omega(t_k+1) - Omega(t_k)) / dt)^2`` (each rotor's mean rate over the period)."""
+    acc = w.acc
+    x = w.x
+    for i in range(3):
+        a = x[3 + i]
+        acc[A_TV_PHI + i] += abs(a - acc[A_PREV_PHI + i])
+        acc[A_PREV_PHI + i] = a
+        u = w.ua[1 + i]
+        acc[A_TV_TORQUE] += abs(u - acc[A_PREV_U2 + i])
+        acc[A_PREV_U2 + i] = u
+    inv_dt = 1.0 / w.cfg[C_DT]
+    for i in range(4):
+        o = x[12 + i]
+        r = (o - acc[A_PREV_OM1 + i]) * inv_dt
+        acc[A_SUM_ROTOR_RATE2] += r * r
+        acc[A_PREV_OM1 + i] = o
+
+
+@inline_kernel
 def measure(w: FlightWork, r_next: FloatArray, k: int) -> int:
-    """The state at t_k+1: non-finite, or its tracking error (eq. (35)) and the divergence checks -> a status."""
+    """The true state at t_k+1: non-finite, or its tracking error (eq. (35)), the effort metrics and the
+    divergence checks -> a status."""
     s = w.x
     for i in range(s.shape[0]):
         if not math.isfinite(s[i]):
             return S_NONFINITE
-    return divergence(w, track_error(w, r_next, k))
+    err = track_error(w, r_next, k)
+    effort(w)
+    return divergence(w, err)
 
 
 @inline_kernel
@@ -377,12 +447,16 @@ def record_start(w: FlightWork) -> None:
 
 @inline_kernel
 def record_step(w: FlightWork, k: int, n_steps: int) -> None:
-    """Store control period k in the recording: its inputs and attitude references, and the state at ``t_k+1``.
+    """Store control period k in the recording: its inputs (commanded, and applied at its end), attitude references
+    and measurement, and the state at ``t_k+1``.
 
     The last period's inputs are repeated at row ``n_steps`` so every recorded array has ``n_steps + 1`` rows.
     """
     for i in range(4):
         w.rec_u[k, i] = w.u[i]
+        w.rec_ua[k, i] = w.ua[i]
+    for i in range(w.y.shape[0]):
+        w.rec_y[k, i] = w.y[i]
     for i in range(3):
         w.rec_att[k, i] = w.att[i]
     for i in range(w.x.shape[0]):
@@ -390,6 +464,9 @@ def record_step(w: FlightWork, k: int, n_steps: int) -> None:
     if k + 1 == n_steps:
         for i in range(4):
             w.rec_u[k + 1, i] = w.u[i]
+            w.rec_ua[k + 1, i] = w.ua[i]
+        for i in range(w.y.shape[0]):
+            w.rec_y[k + 1, i] = w.y[i]
         for i in range(3):
             w.rec_att[k + 1, i] = w.att[i]
 
@@ -426,6 +503,11 @@ def finalize(w: FlightWork, status: int, steps: int, out: FloatArray) -> None:
     out[R_STATUS] = status
     out[R_STEPS] = steps
     out[R_SAMPLES] = ns
+    flown = steps * cfg[C_DT]
+    for i in range(3):
+        out[R_ROLL_TV + i] = acc[A_TV_PHI + i] / flown if steps > 0 else 0.0
+    out[R_TORQUE_TV] = acc[A_TV_TORQUE] / flown if steps > 0 else 0.0
+    out[R_ROTOR_RATE_RMS] = math.sqrt(acc[A_SUM_ROTOR_RATE2] / (4 * steps)) if steps > 0 else 0.0
 
 
 __all__ = [
@@ -438,6 +520,7 @@ __all__ = [
     "control_horizon",
     "count_fallbacks",
     "divergence",
+    "effort",
     "finalize",
     "horizons",
     "initial_state",

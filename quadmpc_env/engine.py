@@ -17,7 +17,7 @@ from quadmpc_env import numba_engine
 from quadmpc_env._types import FloatArray
 from quadmpc_env.closed_loop import control_horizon
 from quadmpc_env.numba_engine import fly_flight, map_flights
-from quadmpc_env.work import FlightWork
+from quadmpc_env.work import N_PLANT, FlightWork
 
 warnings.warn(
     "quadmpc_env.engine is deprecated; import quadmpc_env.numba_engine (fly_flight, run_batch, map_flights)",
@@ -46,8 +46,15 @@ def simulate(
     """The old one-flight entry point (``mp`` for plant and controllers)."""
     pv = np.ascontiguousarray(pv, dtype=np.float64)
     w = FlightWork.allocate(control_horizon(pv))
-    rec = (rec_state, rec_u, rec_att) if record else None
+    # the old recording has the 12 states of DESIGN.md; the plant now also carries its rotor speeds
+    state = rec_state
+    if record:  # rows the flight does not reach keep what they held
+        state = np.full((rec_state.shape[0], N_PLANT), np.nan)
+        state[:, : rec_state.shape[1]] = rec_state
+    rec = (state, rec_u, rec_att) if record else None
     fly_flight(w.for_flight(pv, cfg, mp, mp, _ref(ref_p, ref_v, ref_a), rec), bool(record), out)
+    if record:
+        rec_state[:] = state[:, : rec_state.shape[1]]
 
 
 def run_batch(

@@ -4,13 +4,16 @@
 a :class:`Flight` with the time series and every metric. ``fly_batch(actions, trajectory, config)`` flies
 many normalized parameter vectors at once (compiled, parallel over flights) and returns a
 :class:`BatchResult` with one row of metrics per flight. Both default to the compiled engine;
-``engine="osqp"`` selects the OSQP reference path.
+``engine="osqp"`` selects the OSQP reference path. ``scenario=`` (both) flies under real-world conditions
+(:mod:`quadmpc_env.scenarios`, :mod:`quadmpc_env.realism`); without it, or with ``nominal``, the flight is the
+paper's ideal one, bit for bit.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol, cast
+from typing import Any, Protocol, TypeAlias, cast
 
 import numpy as np
 
@@ -26,12 +29,18 @@ from quadmpc_env.closed_loop import (
     control_horizon,
 )  # fmt: skip
 from quadmpc_env.config import FlightConfig
-from quadmpc_env.errors import InvalidParameters
+from quadmpc_env.errors import InvalidConfig, InvalidParameters
 from quadmpc_env.mpc import REF_A, REF_P, REF_V
 from quadmpc_env.params import MPC_PID_SPACE, ControllerParams
+from quadmpc_env.realism import FlightScenario, flight_scenario
+from quadmpc_env.scenario import Scenario
 from quadmpc_env.space import ParameterSpace, as_real_array
 from quadmpc_env.trajectories import Trajectory, get
-from quadmpc_env.work import N_PLANT, FlightWork
+from quadmpc_env.work import N_MEASURED, N_PLANT, FlightWork
+
+#: What ``scenario=`` takes: a name of :mod:`quadmpc_env.scenarios`, a :class:`Scenario`, a mapping of its fields,
+#: or None (the paper's ideal flight).
+ScenarioLike: TypeAlias = "Scenario | str | dict[str, Any] | None"
 
 
 class ParameterSet(Protocol):
@@ -49,11 +58,16 @@ class Flight:
     Attributes:
         t: (n,) times [s]. position, reference: (n, 3) actual and reference position [m].
         velocity: (n, 3) [m/s]. attitude: (n, 3) roll, pitch, yaw [rad]. attitude_ref: (n, 3) their references.
-        inputs: (n, 4) U1..U4 applied from t[k] to t[k+1] (the last row repeats the last applied input).
-        state: (n, 12) full state in the order of docs/design.md.
+        inputs: (n, 4) U1..U4 the controllers commanded from t[k] to t[k+1] (saturated, section 3.2; the last
+            row repeats the last one).
+        state: (n, 12) full true state in the order of docs/design.md.
         fitness: eq. (35) (or the divergence penalty). crashed: whether the flight diverged.
         crash_reason: why ('' if it did not). metrics: every metric by name.
         params: the physical parameters flown. trajectory: its name. config: the FlightConfig.
+        scenario: the conditions flown (``Scenario``; None: the ideal flight).
+        applied_inputs: (n, 4) the inputs the plant got at t[k+1] (eq. (7) of its rotor speeds; equal to
+            ``inputs`` for the ideal plant). rotor_speeds: (n, 4) [rad/s] the rotor speeds at t[k].
+        measured: (n, 12) what the controllers saw in period k (the state itself for ideal sensing).
     """
 
     t: FloatArray
@@ -65,6 +79,10 @@ class Flight:
     params: ParameterSet
     trajectory: str
     config: FlightConfig = field(repr=False)
+    scenario: Scenario | None = None
+    applied_inputs: FloatArray | None = field(default=None, repr=False)
+    rotor_speeds: FloatArray | None = field(default=None, repr=False)
+    measured: FloatArray | None = field(default=None, repr=False)
 
     @property
     def position(self) -> FloatArray:
@@ -93,11 +111,13 @@ class Flight:
 
 @dataclass(frozen=True, eq=False)
 class BatchResult:
-    """Metrics of a batch of flights: ``rows`` is (n, len(RESULT_NAMES)) in :data:`RESULT_NAMES` order."""
+    """Metrics of a batch of flights: ``rows`` is (n, len(RESULT_NAMES)) in :data:`RESULT_NAMES` order;
+    ``scenarios`` the scenario of each row (None: every row the ideal flight)."""
 
     rows: FloatArray
     trajectory: str
     config: FlightConfig = field(repr=False)
+    scenarios: tuple[Scenario, ...] | None = field(default=None, repr=False)
 
     @property
     def fitness(self) -> FloatArray:
@@ -112,7 +132,7 @@ class BatchResult:
 
     def metrics(self, i: int) -> dict[str, Any]:
         """Every metric of flight ``i`` by name (see :func:`metrics_from_row`)."""
-        return metrics_from_row(self.rows[i], self.config)
+        return metrics_from_row(self.rows[i], self.config, None if self.scenarios is None else self.scenarios[i])
 
 
 #: The metrics of a flight, as :func:`metrics_from_row` names them (the per-flight logs' columns).
@@ -120,8 +140,9 @@ METRIC_NAMES: tuple[str, ...] = (*RESULT_NAMES, "crashed", "crash_reason", "samp
 _INTEGER_RESULTS = frozenset(("qp_fallbacks", "status", "steps", "samples"))
 
 
-def metrics_from_row(row: FloatArray, config: FlightConfig) -> dict[str, Any]:
-    """Name -> value for one result row, plus ``crashed``, ``crash_reason`` and the sampling period used."""
+def metrics_from_row(row: FloatArray, config: FlightConfig, scenario: Scenario | None = None) -> dict[str, Any]:
+    """Name -> value for one result row, plus ``crashed``, ``crash_reason``, the sampling period used, and the
+    scenario flown: ``scenario`` (its name, ``nominal`` for None) and ``scenario_seed``."""
     values = row.tolist()  # Python floats, one conversion for the row
     d: dict[str, Any] = {
         name: int(v) if name in _INTEGER_RESULTS else v for name, v in zip(RESULT_NAMES, values, strict=False)
@@ -131,7 +152,59 @@ def metrics_from_row(row: FloatArray, config: FlightConfig) -> dict[str, Any]:
     d["crash_reason"] = STATUS_REASONS.get(status, f"status {status}")
     d["crash_time"] = values[R_CRASH_TIME] if status != S_OK else None
     d["sample_period"] = config.sample_period
+    d["scenario"] = "nominal" if scenario is None else scenario.name
+    d["scenario_seed"] = 0 if scenario is None else scenario.seed
     return d
+
+
+def resolve_scenario(scenario: ScenarioLike) -> Scenario | None:
+    """A ``scenario=`` argument as a :class:`Scenario` (None stays None: the ideal flight).
+
+    Raises:
+        UnknownName: an unknown name. InvalidConfig: a bad mapping or type.
+    """
+    if scenario is None or isinstance(scenario, Scenario):
+        return scenario
+    if isinstance(scenario, (str, dict)):
+        from quadmpc_env.scenarios import get as get_scenario
+
+        return get_scenario(scenario)
+    raise InvalidConfig(
+        f"scenario={scenario!r} (expected a scenario name, a Scenario, a mapping of its fields or None)"
+    )
+
+
+def batch_scenarios(scenario: ScenarioLike | Sequence[ScenarioLike], n: int) -> tuple[Scenario, ...] | None:
+    """``fly_batch``'s ``scenario=``: one for all ``n`` rows, or a sequence of one per row -> one per row (None when
+    no row has one).
+
+    Raises:
+        InvalidConfig: a sequence whose length is not ``n`` (or bad entries, by :func:`resolve_scenario`).
+    """
+    if scenario is None or isinstance(scenario, (str, dict, Scenario)):
+        one = resolve_scenario(scenario)
+        return None if one is None else (one,) * n
+    if not isinstance(scenario, Sequence):
+        raise InvalidConfig(
+            f"scenario={scenario!r} (expected a scenario name, a Scenario, a mapping, or a sequence of one per row)"
+        )
+    if len(scenario) != n:
+        raise InvalidConfig(f"scenario: a sequence of {len(scenario)} scenarios for {n} rows (expected one per row)")
+    resolved = [resolve_scenario(s) for s in scenario]
+    if all(s is None for s in resolved):
+        return None
+    return tuple(Scenario(name="nominal") if s is None else s for s in resolved)
+
+
+def scenario_arrays(scenarios: Sequence[Scenario], cfg: FlightConfig, n_steps: int) -> list[FlightScenario | None]:
+    """The flight arrays of each scenario (``realism.flight_scenario``), built once per distinct scenario."""
+    built: dict[Scenario, FlightScenario | None] = {}
+    out: list[FlightScenario | None] = []
+    for s in scenarios:
+        if s not in built:
+            built[s] = flight_scenario(s, cfg.model, cfg.dt, n_steps, cfg.substeps)
+        out.append(built[s])
+    return out
 
 
 def _resolve(trajectory: str | Trajectory) -> Trajectory:
@@ -226,6 +299,7 @@ def fly(
     config: FlightConfig | None = None,
     *,
     space: ParameterSpace = MPC_PID_SPACE,
+    scenario: ScenarioLike = None,
     **overrides: Any,
 ) -> Flight:
     """Fly one closed-loop flight.
@@ -237,6 +311,9 @@ def fly(
         config: a :class:`FlightConfig`; ``overrides`` replace its fields (unknown names raise).
         space: the mapping a normalized vector is decoded with (default the stack's; see
             ``MPC_PID_SPACE.with_bounds``).
+        scenario: the conditions (a name of :data:`quadmpc_env.scenarios.NAMES`, a :class:`Scenario` or a
+            mapping of its fields); None or ``nominal``: the paper's ideal flight. The true plant is the
+            scenario's ``plant``; the controllers keep ``config.model``.
 
     Returns:
         A :class:`Flight` with the time series and metrics. A divergent flight is returned, not raised:
@@ -248,10 +325,16 @@ def fly(
     cfg = FlightConfig.from_kwargs(config, **overrides)
     traj = _resolve(trajectory)
     p = _as_physical(params, space)
+    scn = resolve_scenario(scenario)
     prep = prepare(traj, cfg)
+    fs = None if scn is None else flight_scenario(scn, cfg.model, cfg.dt, prep.n_steps, cfg.substeps)
     rec = Recording.allocate(prep.n_steps)
     pv = p.as_array()
-    w = FlightWork.allocate(control_horizon(pv)).for_flight(pv, prep.cfg, prep.plant, prep.ctrl, prep.ref, rec.arrays)
+    w = FlightWork.allocate(control_horizon(pv))
+    if fs is None:
+        w = w.for_flight(pv, prep.cfg, prep.plant, prep.ctrl, prep.ref, rec.arrays)
+    else:
+        w = w.for_flight(pv, prep.cfg, fs.plant, prep.ctrl, prep.ref, rec.arrays, scenario=fs.arrays)
     if cfg.engine == "osqp":
         from quadmpc_env.osqp_engine import fly_flight_osqp
 
@@ -260,7 +343,7 @@ def fly(
         from quadmpc_env.numba_engine import fly_flight
 
         fly_flight(w, True, rec.out)
-    return rec.flight(p, traj.name, prep.position, cfg)
+    return rec.flight(p, traj.name, prep.position, cfg, scn)
 
 
 @dataclass(frozen=True, eq=False)
@@ -270,29 +353,41 @@ class Recording:
     state: FloatArray
     inputs: FloatArray
     attitude_ref: FloatArray
+    applied: FloatArray
+    measured: FloatArray
     out: FloatArray
 
     @classmethod
     def allocate(cls, n_steps: int) -> Recording:
         # Not filled: the kernel writes every row a Flight exposes but the last inputs of a divergent flight.
         e = np.empty
-        return cls(e((n_steps + 1, N_PLANT)), e((n_steps + 1, 4)), e((n_steps + 1, 3)), np.zeros(N_RESULT))
+        n = n_steps + 1
+        return cls(e((n, N_PLANT)), e((n, 4)), e((n, 3)), e((n, 4)), e((n, N_MEASURED)), np.zeros(N_RESULT))
 
     @property
-    def arrays(self) -> tuple[FloatArray, FloatArray, FloatArray]:
-        return self.state, self.inputs, self.attitude_ref
+    def arrays(self) -> tuple[FloatArray, ...]:
+        return self.state, self.inputs, self.attitude_ref, self.applied, self.measured
 
-    def flight(self, params: ParameterSet, trajectory: str, ref_p: FloatArray, cfg: FlightConfig) -> Flight:
+    def flight(
+        self,
+        params: ParameterSet,
+        trajectory: str,
+        ref_p: FloatArray,
+        cfg: FlightConfig,
+        scenario: Scenario | None = None,
+    ) -> Flight:
         """The :class:`Flight` of the flown part (``steps + 1`` rows; a divergent flight's last inputs are NaN)."""
-        metrics = metrics_from_row(self.out, cfg)
+        metrics = metrics_from_row(self.out, cfg, scenario)
         steps = int(metrics["steps"])
         n = steps + 1
         if steps < self.inputs.shape[0] - 1:  # stopped early: no inputs were applied from t[steps] on
             self.inputs[steps] = np.nan
             self.attitude_ref[steps] = np.nan
+            self.applied[steps] = np.nan
+            self.measured[steps] = np.nan
         return Flight(
             t=np.arange(n, dtype=np.float64) * cfg.dt,
-            state=self.state[:n],
+            state=self.state[:n, :12],
             reference=np.array(ref_p[:n]),
             attitude_ref=self.attitude_ref[:n],
             inputs=self.inputs[:n],
@@ -300,6 +395,10 @@ class Recording:
             params=params,
             trajectory=trajectory,
             config=cfg,
+            scenario=scenario,
+            applied_inputs=self.applied[:n],
+            rotor_speeds=self.state[:n, 12:],
+            measured=self.measured[:n],
         )
 
 
@@ -311,6 +410,7 @@ def fly_batch(
     parallel: bool = True,
     physical: bool = False,
     space: ParameterSpace = MPC_PID_SPACE,
+    scenario: ScenarioLike | Sequence[ScenarioLike] = None,
     **overrides: Any,
 ) -> BatchResult:
     """Fly many parameter vectors on one trajectory.
@@ -322,6 +422,8 @@ def fly_batch(
         parallel: spread flights over all cores (numba threads). Results are bit-identical either way.
         physical: ``actions`` are physical values in PARAM_NAMES order rather than normalized.
         space: the mapping normalized rows are decoded with (default the stack's).
+        scenario: one scenario for every row (as :func:`fly` takes it), or a sequence of one per row. A row's
+            flight is bit-identical to the same flight flown alone (same scenario, same seed).
 
     Returns:
         :class:`BatchResult`, one metrics row per flight, in input order.
@@ -329,21 +431,24 @@ def fly_batch(
     Raises:
         InvalidParameters: wrong shape or non-finite entries (naming the row and parameter) or, for
             normalized input, entries outside [-1, 1].
+        InvalidConfig: a scenario sequence whose length is not the number of rows, or a bad scenario.
     """
     cfg = FlightConfig.from_kwargs(config, **overrides)
     traj = _resolve(trajectory)
     A = check_batch(actions, space, physical=physical)
+    scns = batch_scenarios(scenario, A.shape[0])
     P = A if physical else space.decode_array(A)
     prep = prepare(traj, cfg)
+    arrays = None if scns is None else scenario_arrays(scns, cfg, prep.n_steps)
     if cfg.engine == "osqp":
         from quadmpc_env.osqp_engine import run_batch_osqp
 
-        rows = run_batch_osqp(P, prep.plant, prep.ctrl, prep.ref, prep.cfg)
+        rows = run_batch_osqp(P, prep.plant, prep.ctrl, prep.ref, prep.cfg, arrays)
     else:
         from quadmpc_env.numba_engine import run_batch
 
-        rows = run_batch(P, prep.plant, prep.ctrl, prep.ref, prep.cfg, parallel)
-    return BatchResult(rows=rows, trajectory=traj.name, config=cfg)
+        rows = run_batch(P, prep.plant, prep.ctrl, prep.ref, prep.cfg, parallel, arrays)
+    return BatchResult(rows=rows, trajectory=traj.name, config=cfg, scenarios=scns)
 
 
 __all__ = [
@@ -353,8 +458,12 @@ __all__ = [
     "ParameterSet",
     "Prepared",
     "Recording",
+    "ScenarioLike",
+    "batch_scenarios",
     "fly",
     "fly_batch",
     "metrics_from_row",
     "prepare",
+    "resolve_scenario",
+    "scenario_arrays",
 ]

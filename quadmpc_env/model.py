@@ -17,6 +17,11 @@ Corrections to the paper, as docs/design.md states them:
 * eq. (6) prints the y force factor as ``cos(phi) cos(theta) sin(psi) - sin(phi) cos(psi)``; the rotation
   matrix R_t of eq. (2) and eq. (9) both give ``cos(phi) sin(theta) sin(psi) - sin(phi) cos(psi)``, which is
   what we use (the two agree at psi = 0, where the controller keeps the vehicle).
+
+Real-world conditions (:mod:`quadmpc_env.scenario`) enter here in two places: :func:`airspeed_derivative` is eq. (6)
+in moving air (the translational drag acts on the velocity relative to the air), and :func:`rotor_inputs` is
+eq. (7) itself, the inputs that rotor speeds produce (a plant whose rotors lag and saturate gets its inputs from
+its rotor speeds, see :mod:`quadmpc_env.realism`).
 """
 
 from __future__ import annotations
@@ -35,6 +40,13 @@ STATE_NAMES: tuple[str, ...] = (
     "x", "y", "z", "phi", "theta", "psi", "xd", "yd", "zd", "phid", "thetad", "psid",
 )  # fmt: skip
 INPUT_NAMES: tuple[str, ...] = ("U1", "U2", "U3", "U4")
+#: The four rotor speeds [rad/s] (eq. (7)'s Omega_1..Omega_4), the plant states after DESIGN.md's 12.
+ROTOR_NAMES: tuple[str, ...] = ("omega1", "omega2", "omega3", "omega4")
+#: The state a flight integrates: DESIGN.md's 12, then the rotor speeds. With ideal motors the rotor speeds are
+#: those the applied inputs imply (eq. (7) inverted) over the period just flown; with a motor lag they are states.
+PLANT_STATE_NAMES: tuple[str, ...] = STATE_NAMES + ROTOR_NAMES
+N_PLANT = len(PLANT_STATE_NAMES)
+X_ROTOR = PLANT_STATE_NAMES.index("omega1")
 
 
 @dataclass(frozen=True)
@@ -177,7 +189,7 @@ def _as_vector(a: FloatArray, n: int, name: str) -> FloatArray:
 
 
 @inline_kernel
-def _rotor_speed_tuple(U: FloatArray, mp: FloatArray) -> tuple[float, float, float, float]:
+def rotor_speed_tuple(U: FloatArray, mp: FloatArray) -> tuple[float, float, float, float]:
     """Invert eq. (7) (with U3 = l b (-Om1^2 + Om3^2)); squared speeds are clipped at zero."""
     a = U[0] / mp[M_B]
     bb = U[1] / (mp[M_L] * mp[M_B])
@@ -198,7 +210,7 @@ def _rotor_speed_tuple(U: FloatArray, mp: FloatArray) -> tuple[float, float, flo
 @kernel
 def rotor_speeds(U: FloatArray, mp: FloatArray, out: FloatArray) -> None:
     """Rotor speeds [rad/s] producing ``U`` (eq. (7) inverted) into ``out`` (4,)."""
-    om1, om2, om3, om4 = _rotor_speed_tuple(U, mp)
+    om1, om2, om3, om4 = rotor_speed_tuple(U, mp)
     out[0] = om1
     out[1] = om2
     out[2] = om3
@@ -208,13 +220,29 @@ def rotor_speeds(U: FloatArray, mp: FloatArray, out: FloatArray) -> None:
 @inline_kernel
 def residual_rotor_speed(U: FloatArray, mp: FloatArray) -> float:
     """Omega_r = Om1 - Om2 + Om3 - Om4 [rad/s], the speed of the gyroscopic term of eq. (6)."""
-    om1, om2, om3, om4 = _rotor_speed_tuple(U, mp)
+    om1, om2, om3, om4 = rotor_speed_tuple(U, mp)
     return om1 - om2 + om3 - om4
 
 
-@kernel
-def state_derivative(s: FloatArray, U: FloatArray, omega_r: float, mp: FloatArray, out: FloatArray) -> None:
-    """Eq. (6), corrected (module docstring), written into ``out`` (12,)."""
+@inline_kernel
+def airspeed_derivative(
+    s: FloatArray,
+    u1: float,
+    u2: float,
+    u3: float,
+    u4: float,
+    omega_r: float,
+    wx: float,
+    wy: float,
+    wz: float,
+    mp: FloatArray,
+    out: FloatArray,
+) -> None:
+    """Eq. (6), corrected (module docstring), in air moving at ``(wx, wy, wz)`` [m/s], into ``out`` (12,).
+
+    The translational drag acts on the airspeed, the velocity relative to the air: ``-K_x (xd - w_x)`` and likewise
+    for y and z (in calm air, eq. (6) as printed: ``x - 0.0`` is ``x`` exactly, so calm air changes no bit).
+    """
     sphi = math.sin(s[3])
     cphi = math.cos(s[3])
     sth = math.sin(s[4])
@@ -229,29 +257,41 @@ def state_derivative(s: FloatArray, U: FloatArray, omega_r: float, mp: FloatArra
     phid = s[9]
     thd = s[10]
     psid = s[11]
-    u1 = U[0]
     out[0] = s[6]
     out[1] = s[7]
     out[2] = s[8]
     out[3] = phid
     out[4] = thd
     out[5] = psid
-    out[6] = ((cphi * sth * cpsi + sphi * spsi) * u1 - mp[M_KX] * s[6]) / m
-    out[7] = ((cphi * sth * spsi - sphi * cpsi) * u1 - mp[M_KY] * s[7]) / m
-    out[8] = (cphi * cth * u1 - m * mp[M_G] - mp[M_KZ] * s[8]) / m
-    out[9] = (thd * psid * (iy - iz) + U[1] + jr * thd * omega_r - mp[M_KPHI] * phid) / ix
-    out[10] = (phid * psid * (iz - ix) + U[2] - jr * phid * omega_r - mp[M_KTHETA] * thd) / iy
-    out[11] = (phid * thd * (ix - iy) + U[3] - mp[M_KPSI] * psid) / iz
+    out[6] = ((cphi * sth * cpsi + sphi * spsi) * u1 - mp[M_KX] * (s[6] - wx)) / m
+    out[7] = ((cphi * sth * spsi - sphi * cpsi) * u1 - mp[M_KY] * (s[7] - wy)) / m
+    out[8] = (cphi * cth * u1 - m * mp[M_G] - mp[M_KZ] * (s[8] - wz)) / m
+    out[9] = (thd * psid * (iy - iz) + u2 + jr * thd * omega_r - mp[M_KPHI] * phid) / ix
+    out[10] = (phid * psid * (iz - ix) + u3 - jr * phid * omega_r - mp[M_KTHETA] * thd) / iy
+    out[11] = (phid * thd * (ix - iy) + u4 - mp[M_KPSI] * psid) / iz
+
+
+@kernel
+def state_derivative(s: FloatArray, U: FloatArray, omega_r: float, mp: FloatArray, out: FloatArray) -> None:
+    """Eq. (6), corrected (module docstring), in calm air, written into ``out`` (12,)."""
+    airspeed_derivative(s, U[0], U[1], U[2], U[3], omega_r, 0.0, 0.0, 0.0, mp, out)
 
 
 @kernel
 def rk4_step(s: FloatArray, U: FloatArray, dt: float, substeps: int, mp: FloatArray, work: FloatArray) -> None:
-    """Advance ``s`` (12,) in place by ``dt`` with ``substeps`` classic RK4 steps, ``U`` held constant.
+    """Advance ``s`` (its first 12 entries) in place by ``dt`` with ``substeps`` classic RK4 steps, ``U`` held.
 
-    ``work`` is a (5, 12) scratch array (no allocation in the hot loop). The rotor speeds depend on U
+    ``work`` is a (5, >= 12) scratch array (no allocation in the hot loop). The rotor speeds depend on U
     only, so the gyroscopic speed is computed once per call.
     """
-    omega_r = residual_rotor_speed(U, mp)
+    rk4_calm(s, U, residual_rotor_speed(U, mp), dt, substeps, mp, work)
+
+
+@inline_kernel
+def rk4_calm(
+    s: FloatArray, U: FloatArray, omega_r: float, dt: float, substeps: int, mp: FloatArray, work: FloatArray
+) -> None:
+    """:func:`rk4_step` with the gyroscopic speed ``omega_r`` given (the nominal flight's plant step)."""
     h = dt / substeps
     k1 = work[0]
     k2 = work[1]
@@ -273,14 +313,38 @@ def rk4_step(s: FloatArray, U: FloatArray, dt: float, substeps: int, mp: FloatAr
             s[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
+@inline_kernel
+def rotor_inputs(o1: float, o2: float, o3: float, o4: float, mp: FloatArray) -> tuple[float, float, float, float]:
+    """Eq. (7) (with the corrected U3): the inputs ``(U1, U2, U3, U4)`` that rotor speeds ``o1..o4`` [rad/s] produce.
+
+    ``U1 = b sum Om_i^2``, ``U2 = l b (-Om2^2 + Om4^2)``, ``U3 = l b (-Om1^2 + Om3^2)``,
+    ``U4 = d (Om1^2 - Om2^2 + Om3^2 - Om4^2)``; :func:`rotor_speeds` is its inverse.
+    """
+    s1 = o1 * o1
+    s2 = o2 * o2
+    s3 = o3 * o3
+    s4 = o4 * o4
+    b = mp[M_B]
+    lb = mp[M_L] * b
+    return b * (s1 + s2 + s3 + s4), lb * (s4 - s2), lb * (s3 - s1), mp[M_D] * (s1 - s2 + s3 - s4)
+
+
 __all__ = [
     "INPUT_NAMES",
     "MODEL_NAMES",
     "N_MODEL",
+    "N_PLANT",
+    "PLANT_STATE_NAMES",
+    "ROTOR_NAMES",
     "STATE_NAMES",
+    "X_ROTOR",
     "QuadrotorModel",
+    "airspeed_derivative",
     "residual_rotor_speed",
+    "rk4_calm",
     "rk4_step",
+    "rotor_inputs",
+    "rotor_speed_tuple",
     "rotor_speeds",
     "state_derivative",
 ]

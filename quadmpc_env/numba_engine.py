@@ -20,7 +20,7 @@ from __future__ import annotations
 import os
 import queue
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -48,6 +48,7 @@ from quadmpc_env.closed_loop import (
     thrust,
 )  # fmt: skip
 from quadmpc_env.config import C_NSTEPS
+from quadmpc_env.realism import FlightScenario
 from quadmpc_env.work import QP_X, QP_Y, QP_Z, SUB_XY, SUB_Z, V_F, V_LB, V_UB, V_X, FlightWork
 
 
@@ -75,7 +76,7 @@ def fly_flight(w: FlightWork, record: bool, out: FloatArray) -> None:
     status = S_OK
     steps = 0
     for k in range(n_steps):
-        observe(w)
+        observe(w, k)
         u1ref = altitude_qp(w, ref[k])
         ok = cholesky(hz, nc, lz)
         sz = solve_box_qp_factored(hz, lz, ok, qz[V_F], qz[V_LB], qz[V_UB], qz[V_X], w.qpv, w.qpm, w.qpi)
@@ -86,7 +87,7 @@ def fly_flight(w: FlightWork, record: bool, out: FloatArray) -> None:
         count_fallbacks(w, sz, sx, sy)
         a_phi, a_theta, a_psi = attitude_loop(w, qx[V_X, 0] + uxr, qy[V_X, 0] + uyr)
         apply_inputs(w, u1, a_phi, a_theta, a_psi)
-        plant_step(w)
+        plant_step(w, k)
         status = measure(w, ref[k + 1], k)
         steps = k + 1
         if record:
@@ -215,17 +216,29 @@ def map_flights(ncs: list[int], fly_one: Callable[[int, FlightWork], None], para
 
 
 def run_batch(
-    P: FloatArray, plant: FloatArray, ctrl: FloatArray, ref: FloatArray, cfg: FloatArray, parallel: bool
+    P: FloatArray,
+    plant: FloatArray,
+    ctrl: FloatArray,
+    ref: FloatArray,
+    cfg: FloatArray,
+    parallel: bool,
+    scenarios: Sequence[FlightScenario | None] | None = None,
 ) -> FloatArray:
     """Fly the physical parameter rows ``P`` (n, 28); returns the result rows (n, N_RESULT), in order.
 
-    Threaded with ``parallel`` (:func:`map_flights`); the rows are bit-identical to a serial run.
+    ``scenarios`` gives row i its scenario's arrays (``realism.flight_scenario``; its true plant replaces
+    ``plant``), None entries (or no sequence) the ideal flight. Threaded with ``parallel`` (:func:`map_flights`);
+    the rows are bit-identical to a serial run.
     """
     out = np.zeros((P.shape[0], N_RESULT))
     Pc = np.ascontiguousarray(P, dtype=np.float64)
 
     def fly_one(i: int, w: FlightWork) -> None:
-        fly_flight(w.for_flight(Pc[i], cfg, plant, ctrl, ref), False, out[i])
+        fs = None if scenarios is None else scenarios[i]
+        if fs is None:
+            fly_flight(w.for_flight(Pc[i], cfg, plant, ctrl, ref), False, out[i])
+        else:
+            fly_flight(w.for_flight(Pc[i], cfg, fs.plant, ctrl, ref, scenario=fs.arrays), False, out[i])
 
     map_flights([control_horizon(Pc[i]) for i in range(Pc.shape[0])], fly_one, parallel)
     return out

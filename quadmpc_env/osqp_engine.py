@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 
 import numpy as np
 import scipy.sparse as sp
@@ -41,6 +41,7 @@ from quadmpc_env.closed_loop import (
     thrust,
 )  # fmt: skip
 from quadmpc_env.config import C_NSTEPS
+from quadmpc_env.realism import FlightScenario
 from quadmpc_env.work import QP_X, QP_Y, QP_Z, SUB_XY, SUB_Z, V_F, V_LB, V_UB, V_X, FlightWork
 
 OSQP_SETTINGS: dict[str, object] = {
@@ -114,7 +115,7 @@ def _begin(w: FlightWork, record: bool) -> None:
 
 @announced_entry_kernel("the OSQP engine's compiled steps")
 def _altitude(w: FlightWork, k: int) -> float:
-    observe(w)
+    observe(w, k)
     return altitude_qp(w, w.ref[k])
 
 
@@ -130,7 +131,7 @@ def _end_period(w: FlightWork, k: int, u1: float, uxr: float, uyr: float, failed
     count_fallbacks(w, -1 if failed > 0 else 1, -1 if failed > 1 else 1, -1 if failed > 2 else 1)
     a_phi, a_theta, a_psi = attitude_loop(w, w.qp[QP_X, V_X, 0] + uxr, w.qp[QP_Y, V_X, 0] + uyr)
     apply_inputs(w, u1, a_phi, a_theta, a_psi)
-    plant_step(w)
+    plant_step(w, k)
     status = measure(w, w.ref[k + 1], k)
     if record:
         record_step(w, k, int(w.cfg[C_NSTEPS]))
@@ -168,12 +169,27 @@ def fly_flight_osqp(w: FlightWork, record: bool, out: FloatArray) -> None:
     _end(w, status, steps, out)
 
 
-def run_batch_osqp(P: FloatArray, plant: FloatArray, ctrl: FloatArray, ref: FloatArray, cfg: FloatArray) -> FloatArray:
-    """Fly the physical parameter rows ``P`` (n, 28) one after another; the result rows (n, N_RESULT)."""
+def run_batch_osqp(
+    P: FloatArray,
+    plant: FloatArray,
+    ctrl: FloatArray,
+    ref: FloatArray,
+    cfg: FloatArray,
+    scenarios: Sequence[FlightScenario | None] | None = None,
+) -> FloatArray:
+    """Fly the physical parameter rows ``P`` (n, 28) one after another; the result rows (n, N_RESULT).
+
+    ``scenarios``: as :func:`quadmpc_env.numba_engine.run_batch` takes it.
+    """
     out = np.zeros((P.shape[0], N_RESULT))
     for i in range(P.shape[0]):
         pv = np.ascontiguousarray(P[i])
-        w = FlightWork.allocate(control_horizon(pv)).for_flight(pv, cfg, plant, ctrl, ref)
+        fs = None if scenarios is None else scenarios[i]
+        w = FlightWork.allocate(control_horizon(pv))
+        if fs is None:
+            w = w.for_flight(pv, cfg, plant, ctrl, ref)
+        else:
+            w = w.for_flight(pv, cfg, fs.plant, ctrl, ref, scenario=fs.arrays)
         fly_flight_osqp(w, False, out[i])
     return out
 

@@ -284,11 +284,11 @@ def fly_cascade_flight(w: FlightWork, feedforward: float, outer: FloatArray, rec
     status = S_OK
     steps = 0
     for k in range(n_steps):
-        observe(w)
+        observe(w, k)
         u1, ux, uy = position_step(w.y, ref[k], feedforward, m, g, umax, u1b, outc, outs)
         a_phi, a_theta, a_psi = attitude_loop(w, ux, uy)
         apply_inputs(w, u1, a_phi, a_theta, a_psi)
-        plant_step(w)
+        plant_step(w, k)
         status = measure(w, ref[k + 1], k)
         steps = k + 1
         if record:

@@ -21,12 +21,16 @@ REFERENCES = Path(__file__).resolve().parents[2] / "results" / "reproduction" / 
 
 @pytest.mark.parametrize("name", PAPER_TRAJECTORIES)
 def test_flights_reproduce_the_committed_reproduction_bit_for_bit(name: str) -> None:
-    """``references.json`` was written by the reproduction (engine of commit 827d603): every metric, exactly."""
+    """``references.json`` was written by the reproduction (engine of commit 827d603): every metric it holds,
+    exactly (metrics added since, such as the effort metrics of the realism issue, are not in it)."""
     from baselines.manual_pid import fly_manual_pid
 
     ref = json.loads(REFERENCES.read_text())
-    assert q.fly(q.DEFAULT_PARAMS, name).metrics == ref["default_mpc_pid"][name]
-    assert fly_manual_pid(name).metrics == ref["manual_pid"][name]
+    for got, want in (
+        (q.fly(q.DEFAULT_PARAMS, name).metrics, ref["default_mpc_pid"][name]),
+        (fly_manual_pid(name).metrics, ref["manual_pid"][name]),
+    ):
+        assert {k: got[k] for k in want} == want
 
 
 def test_threads_bundles_and_horizons_do_not_change_a_flight(monkeypatch: pytest.MonkeyPatch) -> None:
