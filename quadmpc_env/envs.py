@@ -18,8 +18,10 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from quadmpc_env._types import FloatArray
 from quadmpc_env.config import FlightConfig
 from quadmpc_env.errors import InvalidConfig, InvalidParameters, InvalidTrajectory, ResetNeeded, unknown_name
-from quadmpc_env.flight import BatchResult, Flight, fly, fly_batch, metrics_from_row
+from quadmpc_env.flight import BatchResult, Flight, ScenarioLike, fly, fly_batch, resolve_scenario
 from quadmpc_env.params import BOUNDS, MPC_PID_SPACE, N_PARAMS, PARAM_NAMES
+from quadmpc_env.scenario import Scenario
+from quadmpc_env.scenarios import ScenarioSampler, sampler
 from quadmpc_env.space import ParameterSpace, as_real_array
 from quadmpc_env.trajectories import DESCRIPTOR_SIZE, Trajectory, describe, get
 
@@ -138,6 +140,19 @@ class Controller:
         return self.space.names
 
 
+def _check_scenario(
+    controller: str, scenario: ScenarioLike, scenario_sampler: object
+) -> tuple[Scenario | None, ScenarioSampler | None]:
+    """``scenario=`` and ``scenario_sampler=`` of the envs, resolved (at most one of them; MPC-PID flights only)."""
+    scn = resolve_scenario(scenario)
+    draw = sampler(scenario_sampler)
+    if scn is not None and draw is not None:
+        raise InvalidConfig("scenario= and scenario_sampler= were both given (expected one of them)")
+    if (scn is not None or draw is not None) and controller != "mpc_pid":
+        raise InvalidConfig(f"controller={controller!r} flies the ideal plant only (scenarios need 'mpc_pid')")
+    return scn, draw
+
+
 def _controllers() -> dict[str, Controller]:
     from quadmpc_env import pid_cascade as pc
 
@@ -233,6 +248,13 @@ class QuadMPCTuneEnv(gym.Env[FloatArray, FloatArray]):
     field (``dt``, ``substeps``, ``sample_period``, ``duration``, ``start_position``, ``start``, ``feedforward``,
     ``max_position_error``, ``max_tilt``, ``max_angular_rate``, ``tilt_limit``, ``engine``, ``model``,
     ``max_steps``) is a keyword.
+    ``scenario=`` (a name of ``quadmpc_env.scenarios.NAMES``, a ``Scenario`` or a mapping of its fields) flies every
+    flight under those conditions (wind, turbulence, rotor lag and limits, sensor noise, plant-model mismatch;
+    ``docs/scenarios.md``); ``scenario_sampler=`` (a callable ``rng -> Scenario``, or a list of names/Scenarios,
+    one drawn uniformly and given a fresh seed) draws the scenario of every flight from the env's ``np_random``
+    (seeded by ``reset(seed=...)``): at ``reset`` for the first flight, then after every step for the next one.
+    The scenario is not observed (a hidden disturbance); ``info["scenario"]`` and ``info["scenario_seed"]`` name
+    it. The reward is always measured on the true state. Scenarios need ``controller="mpc_pid"``.
     ``parameter_bounds={{"Np": (5, 20), ...}}`` replaces ranges of the table above (``ParameterSpace.with_bounds``:
     the normalized action then spans the new ranges). Unknown keywords and ill-typed values raise ``ValueError``
     naming the field.
@@ -260,6 +282,8 @@ class QuadMPCTuneEnv(gym.Env[FloatArray, FloatArray]):
         flights_per_episode: int | None = None,
         parameter_bounds: Mapping[str, Any] | None = None,
         render_mode: str | None = None,
+        scenario: ScenarioLike = None,
+        scenario_sampler: ScenarioSampler | list[Any] | tuple[Any, ...] | None = None,
         **config: Any,
     ) -> None:
         self.render_mode = _check_render_mode(render_mode)
@@ -274,6 +298,7 @@ class QuadMPCTuneEnv(gym.Env[FloatArray, FloatArray]):
         self.record = _check_record(record)
         self.trajectory_sampler = _resolve_sampler(trajectory_sampler)
         self.flights_per_episode = _check_flights_per_episode(flights_per_episode)
+        self.scenario, self.scenario_sampler = _check_scenario(controller, scenario, scenario_sampler)
         self.action_space = ActionBox(-1.0, 1.0, (N_PARAMS,), np.float32)  # type: ignore[assignment]
         self.observation_space = spaces.Box(-OBS_LIMIT, OBS_LIMIT, (DESCRIPTOR_SIZE,), np.float32)  # type: ignore[assignment]
         self._obs = self._describe(self.trajectory)
@@ -295,7 +320,12 @@ class QuadMPCTuneEnv(gym.Env[FloatArray, FloatArray]):
             self._set_trajectory(_resolve_trajectory(options["trajectory"], self.config))
         elif self.trajectory_sampler is not None:
             self._set_trajectory(self.trajectory_sampler(self.np_random))
-        return self._obs.copy(), {"trajectory": self.trajectory.name}
+        info: dict[str, Any] = {"trajectory": self.trajectory.name}
+        if self.scenario_sampler is not None:
+            self.scenario = self.scenario_sampler(self.np_random)
+        if self.scenario is not None:
+            info.update(scenario=self.scenario.name, scenario_seed=self.scenario.seed)
+        return self._obs.copy(), info
 
     def _set_trajectory(self, traj: object) -> None:
         if not isinstance(traj, Trajectory):
@@ -311,7 +341,8 @@ class QuadMPCTuneEnv(gym.Env[FloatArray, FloatArray]):
                 f"the episode ended after {k} flight{'s' if k > 1 else ''} (flights_per_episode={k}); call reset()"
             )
         a, clipped = self.space.validate(action, clip=True)
-        flight = self._ctl.fly(a, self.trajectory, self.config, space=self.space)
+        extra = {} if self.scenario is None else {"scenario": self.scenario}
+        flight = self._ctl.fly(a, self.trajectory, self.config, space=self.space, **extra)
         self._flights += 1
         info: dict[str, Any] = dict(flight.metrics)
         info["clipped"] = clipped
@@ -326,6 +357,8 @@ class QuadMPCTuneEnv(gym.Env[FloatArray, FloatArray]):
         terminated = k is not None and self._flights >= k
         if not terminated and self.trajectory_sampler is not None:
             self._set_trajectory(self.trajectory_sampler(self.np_random))  # the next flight's context
+        if not terminated and self.scenario_sampler is not None:
+            self.scenario = self.scenario_sampler(self.np_random)  # the next flight's conditions
         return self._obs.copy(), -float(flight.fitness), terminated, False, info
 
     def render(self) -> np.ndarray[Any, np.dtype[np.uint8]] | None:
@@ -372,7 +405,9 @@ class QuadMPCTuneVectorEnv(VectorEnv[FloatArray, FloatArray, FloatArray]):
     returned observations are already those of the next episode, the same trajectory descriptor). Rewards equal
     those of the single env and of Gymnasium's ``SyncVectorEnv``/``AsyncVectorEnv`` over the same actions, bit
     for bit. ``infos`` holds one array per metric with Gymnasium's ``_key`` masks (all True: every copy flies
-    at every step), plus ``clipped`` (an object array of lists).
+    at every step), plus ``clipped`` (an object array of lists). ``scenario=`` flies every copy under one
+    scenario; ``scenario_sampler=`` draws one per copy and step from the vector env's ``np_random`` (seeded by
+    ``reset(seed=...)``), as the single env does.
     """
 
     metadata: dict[str, Any] = {"render_modes": [], "autoreset_mode": AutoresetMode.SAME_STEP}  # noqa: RUF012
@@ -387,6 +422,8 @@ class QuadMPCTuneVectorEnv(VectorEnv[FloatArray, FloatArray, FloatArray]):
         flights_per_episode: int | None = None,
         parameter_bounds: Mapping[str, Any] | None = None,
         render_mode: str | None = None,
+        scenario: ScenarioLike = None,
+        scenario_sampler: ScenarioSampler | list[Any] | tuple[Any, ...] | None = None,
         **config: Any,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
@@ -407,6 +444,7 @@ class QuadMPCTuneVectorEnv(VectorEnv[FloatArray, FloatArray, FloatArray]):
         self.config.n_steps(self.trajectory.duration)
         self.parallel = bool(parallel)
         self.flights_per_episode = _check_flights_per_episode(flights_per_episode)
+        self.scenario, self.scenario_sampler = _check_scenario(controller, scenario, scenario_sampler)
         self.single_action_space = ActionBox(-1.0, 1.0, (N_PARAMS,), np.float32)
         self.single_observation_space = spaces.Box(-OBS_LIMIT, OBS_LIMIT, (DESCRIPTOR_SIZE,), np.float32)
         self.action_space = ActionBox(-1.0, 1.0, (self.num_envs, N_PARAMS), np.float32)
@@ -435,10 +473,15 @@ class QuadMPCTuneVectorEnv(VectorEnv[FloatArray, FloatArray, FloatArray]):
             except InvalidParameters as exc:
                 raise InvalidParameters(f"actions[{i}]: {exc}") from None
             clipped.append(c)
-        res = self._ctl.fly_batch(rows, self.trajectory, self.config, parallel=self.parallel, space=self.space)
+        extra: dict[str, Any] = {}
+        if self.scenario_sampler is not None:
+            extra["scenario"] = [self.scenario_sampler(self.np_random) for _ in range(self.num_envs)]
+        elif self.scenario is not None:
+            extra["scenario"] = self.scenario
+        res = self._ctl.fly_batch(rows, self.trajectory, self.config, parallel=self.parallel, space=self.space, **extra)
         infos: dict[str, Any] = {}
         for i in range(self.num_envs):  # Gymnasium's own batching of infos (arrays, nested dicts, ``_key`` masks)
-            info = metrics_from_row(res.rows[i], self.config)
+            info = res.metrics(i)
             info.update(clipped=clipped[i], trajectory=self.trajectory.name, controller=self.controller,
                         params=self.space.decode(rows[i]).to_dict())  # fmt: skip
             infos = self._add_info(infos, info, i)

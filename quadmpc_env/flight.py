@@ -136,7 +136,9 @@ class BatchResult:
 
 
 #: The metrics of a flight, as :func:`metrics_from_row` names them (the per-flight logs' columns).
-METRIC_NAMES: tuple[str, ...] = (*RESULT_NAMES, "crashed", "crash_reason", "sample_period")
+METRIC_NAMES: tuple[str, ...] = (
+    *RESULT_NAMES, "crashed", "crash_reason", "sample_period", "scenario", "scenario_seed",
+)  # fmt: skip
 _INTEGER_RESULTS = frozenset(("qp_fallbacks", "status", "steps", "samples"))
 
 

@@ -28,9 +28,12 @@ arms, thrust coefficient b = 54.2e-6 N s^2, so the hover rotor speed is sqrt(m g
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from typing import Any
 
-from quadmpc_env.errors import unknown_name
+import numpy as np
+
+from quadmpc_env.errors import InvalidConfig, unknown_name
 from quadmpc_env.model import QuadrotorModel
 from quadmpc_env.scenario import Scenario, scale_model
 
@@ -104,4 +107,46 @@ def get(name: str | Scenario | dict[str, object] | None) -> Scenario:
     return _FACTORIES[name]()
 
 
-__all__ = ["NAMES", "ROTOR_SPEED_MAX", "get"]
+#: A scenario per draw from a generator (``scenario_sampler=`` of the environment).
+ScenarioSampler = Callable[[np.random.Generator], Scenario]
+#: Largest scenario seed a sampler draws (exclusive).
+SEED_RANGE = 2**31 - 1
+
+
+def sampler(spec: object) -> ScenarioSampler | None:
+    """A ``scenario_sampler=`` argument as a function ``rng -> Scenario`` (None stays None).
+
+    ``spec`` is a callable ``rng -> Scenario`` (a name or a mapping it returns is resolved by :func:`get`), or a
+    non-empty sequence of names, Scenarios or mappings: each draw picks one uniformly from ``rng``, then gives it a
+    seed drawn from ``rng`` (a fresh realization of its random streams every draw; fix the seeds with a callable).
+
+    Raises:
+        InvalidConfig: an empty sequence or another type. UnknownName: an unknown name in the sequence.
+    """
+    if spec is None:
+        return None
+    if callable(spec):
+        fn = spec
+
+        def call(rng: np.random.Generator) -> Scenario:
+            out: Any = fn(rng)
+            if not isinstance(out, (Scenario, str, dict)):
+                raise InvalidConfig(f"the scenario sampler returned {out!r}, expected a Scenario, a name or a mapping")
+            return get(out)
+
+        return call
+    if isinstance(spec, Sequence) and not isinstance(spec, str) and len(spec) > 0:
+        choices = tuple(get(s) for s in spec)
+
+        def draw(rng: np.random.Generator) -> Scenario:
+            pick = choices[int(rng.integers(len(choices)))]
+            return pick.with_seed(int(rng.integers(SEED_RANGE)))
+
+        return draw
+    raise InvalidConfig(
+        f"scenario_sampler={spec!r} (expected a callable rng -> Scenario, or a non-empty list of scenario names, "
+        "Scenarios or mappings)"
+    )
+
+
+__all__ = ["NAMES", "ROTOR_SPEED_MAX", "SEED_RANGE", "ScenarioSampler", "get", "sampler"]
