@@ -12,6 +12,7 @@ from typing import Any
 from quadmpc_env.config import ENGINES
 from quadmpc_env.errors import InvalidTrajectory, QuadMPCError
 from quadmpc_env.params import DEFAULT_PARAMS, ControllerParams
+from quadmpc_env.scenario import Scenario
 from quadmpc_env.trajectories import Trajectory, names
 
 
@@ -32,6 +33,14 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--out", type=Path, help="directory for metrics.json, timeseries.png, path3d.png and inputs.png")
     p.add_argument("--duration", type=float, help="flight length [s] (default: the trajectory's)")
     p.add_argument("--sample-period", type=float, help="fitness sampling period [s] (default 0.01)")
+    p.add_argument(
+        "--scenario",
+        default=None,
+        help="flight conditions: a scenario name (nominal, windy, gusty, noisy, mismatch, actuated, realistic) or "
+        "FILE.json (an object of Scenario fields, as Scenario.to_dict writes them); default: the paper's ideal "
+        "flight",
+    )
+    p.add_argument("--scenario-seed", type=int, help="the scenario's seed (its wind, gusts and noise realization)")
     p.set_defaults(func=run)
 
 
@@ -79,6 +88,30 @@ def load_trajectory(spec: str) -> str | Trajectory:
     return Trajectory.from_waypoints(times, points, name=path.stem)
 
 
+def load_scenario(spec: str | None, seed: int | None) -> Scenario | None:
+    """A scenario name or a JSON file of :class:`Scenario` fields, with ``seed`` if given (None: no scenario).
+
+    Raises:
+        QuadMPCError: an unreadable file; InvalidConfig / UnknownName: a bad scenario.
+    """
+    from quadmpc_env.scenarios import get
+
+    if spec is None:
+        return None if seed is None else get("nominal").with_seed(seed)
+    if spec.lower().endswith(".json"):
+        path = Path(spec)
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise QuadMPCError(f"cannot read scenario file {spec}: {exc}") from exc
+        if isinstance(data, dict) and "name" not in data:
+            data["name"] = path.stem
+        scenario = get(data if isinstance(data, dict) else str(data))
+    else:
+        scenario = get(spec)
+    return scenario if seed is None else scenario.with_seed(seed)
+
+
 def run(args: argparse.Namespace) -> int:
     from quadmpc_env.flight import fly
 
@@ -89,13 +122,22 @@ def run(args: argparse.Namespace) -> int:
         overrides["sample_period"] = args.sample_period
     try:
         params = load_params(args.params) if args.params else DEFAULT_PARAMS
-        flight = fly(params, load_trajectory(args.trajectory), **overrides)
+        scenario = load_scenario(args.scenario, args.scenario_seed)
+        flight = fly(params, load_trajectory(args.trajectory), scenario=scenario, **overrides)
     except (QuadMPCError, ValueError, KeyError) as exc:
         print(f"quadmpc fly: error: {exc}", file=sys.stderr)
         return 2
     m = flight.metrics
     width = max(len(k) for k in m)
     print(f"trajectory {flight.trajectory}, engine {args.engine}, {m['steps']} control steps of {flight.config.dt} s")
+    if scenario is None:
+        print("scenario nominal (the paper's ideal flight)")
+    else:
+        changes = scenario.changes()
+        if "plant" in changes:  # the true plant's fields that differ from the controllers' model
+            model = flight.config.model.to_dict()
+            changes["plant"] = {k: v for k, v in changes["plant"].items() if v != model[k]}
+        print(f"scenario {scenario.name}, seed {scenario.seed}: {json.dumps(changes) if changes else 'ideal'}")
     for k, v in m.items():
         print(f"  {k:<{width}}  {v:.6g}" if isinstance(v, float) else f"  {k:<{width}}  {v}")
     if args.out:
@@ -105,6 +147,7 @@ def run(args: argparse.Namespace) -> int:
         record = {
             "trajectory": flight.trajectory,
             "metrics": m,
+            "scenario": None if scenario is None else scenario.to_dict(),
             "params": flight.params.to_dict(),
             "config": flight.config.to_dict(),
         }

@@ -240,6 +240,11 @@ class Scenario:
             raise InvalidConfig(f"unknown Scenario fields {unknown} (known: {', '.join(sorted(known))})")
         return replace(self, **changes)
 
+    def changes(self) -> dict[str, Any]:
+        """The fields that differ from ``Scenario()`` (:meth:`to_dict`'s values; ``name`` and ``seed`` left out)."""
+        d, ideal = self.to_dict(), Scenario().to_dict()
+        return {k: v for k, v in d.items() if k not in ("name", "seed") and v != ideal[k]}
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-safe dict; ``Scenario(**d)`` gives the scenario back."""
         d = asdict(self)

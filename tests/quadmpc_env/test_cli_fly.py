@@ -54,3 +54,23 @@ def test_fly_a_waypoint_file_and_plot_the_inputs(tmp_path):
     bad = tmp_path / "bad.csv"
     bad.write_text("time,x,y,z\n0,0,0,0\n")
     assert main(["fly", "--trajectory", str(bad)]) == 2
+
+
+def test_fly_under_a_scenario_name_or_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rc = main(["fly", "--scenario", "realistic", "--scenario-seed", "3", "--duration", "2", "--out", str(tmp_path)])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "scenario realistic, seed 3" in out and "roll_tv" in out and "rotor_rate_rms" in out
+    rec = json.loads((tmp_path / "metrics.json").read_text())
+    want = q.fly(q.DEFAULT_PARAMS, "spiral", duration=2.0, scenario=q.scenarios.get("realistic").with_seed(3))
+    assert rec["metrics"]["fitness"] == want.fitness and rec["scenario"]["seed"] == 3
+    assert q.Scenario(**rec["scenario"]) == want.scenario
+    spec = tmp_path / "breeze.json"
+    spec.write_text(json.dumps({"wind": [2.0, 0.0, 0.0], "motor_tau": 0.03}))
+    assert main(["fly", "--scenario", str(spec), "--duration", "2"]) == 0
+    assert 'scenario breeze, seed 0: {"wind": [2.0, 0.0, 0.0], "motor_tau": 0.03}' in capsys.readouterr().out
+    assert main(["fly", "--scenario", "windyy", "--duration", "2"]) == 2
+    assert "did you mean 'windy'" in capsys.readouterr().err
+    spec.write_text(json.dumps({"motor_tau": -1}))
+    assert main(["fly", "--scenario", str(spec), "--duration", "2"]) == 2
+    assert "motor_tau" in capsys.readouterr().err
