@@ -246,6 +246,64 @@ def engines(quick: bool = False, osqp_flights: int = 2) -> dict[str, Any]:
     }
 
 
+def _vanishing_scenario() -> Any:
+    """Every effect of ``realistic`` at a vanishing size (the delay at 0 steps, through the ring buffer): the
+    flight stays the ideal one, the physics runs."""
+    from quadmpc_env.scenario import Scenario, scale_model
+
+    tiny = 1e-9
+    return Scenario(
+        name="vanishing", plant=scale_model(QuadrotorModel(), mass=1 + tiny, thrust=1 + tiny), wind=(tiny, 0, 0),
+        turbulence=tiny, gust_rate=0.05, gust_amplitude=tiny, motor_tau=1e-6, rotor_speed_min=0.0,
+        rotor_speed_max=1e6, sensor_noise=(tiny,) * 4, delay_steps=0,
+    )  # fmt: skip
+
+
+def realism(quick: bool = False) -> dict[str, Any]:
+    """Microseconds per control step of every named scenario beside the ideal flight: the same batch of flights
+    (default parameters perturbed, composite, one thread), timed alternately, best of several rounds.
+
+    ``vanishing`` has every effect of ``realistic`` at a vanishing size: its flights are the ideal ones, so its
+    ratio is the cost of the physics alone; ``realistic``'s ratio adds what its harder flights cost the
+    controllers (more active QP bounds). ``realize_ms``: drawing one new realization of ``realistic``'s
+    streams for the flight (once per scenario seed; cached after).
+    """
+    import quadmpc_env as q
+    from quadmpc_env.closed_loop import R_STEPS
+    from quadmpc_env.disturbances import realize
+    from quadmpc_env.flight import fly_batch
+
+    traj, duration = "composite", 20.0
+    rng = np.random.default_rng(0)
+    A = np.clip(q.encode(q.DEFAULT_PARAMS) + rng.normal(0, 0.05, (8 if quick else 16, 28)), -1, 1)
+    scenarios: list[Any] = [*q.scenarios.NAMES, _vanishing_scenario()]
+    labels = [getattr(s, "name", s) for s in scenarios]
+    cfg = q.FlightConfig(duration=duration)
+    steps, crashed = {}, {}
+    for s, label in zip(scenarios, labels, strict=True):
+        flown = fly_batch(A, traj, duration=duration, parallel=False, scenario=s).rows[:, R_STEPS]
+        steps[label] = float(flown.sum())
+        crashed[label] = int((flown < cfg.n_steps(duration)).sum())
+    best = dict.fromkeys(labels, np.inf)
+    for _ in range(4 if quick else 12):
+        for s, label in zip(scenarios, labels, strict=True):
+            t0 = time.perf_counter()
+            fly_batch(A, traj, duration=duration, parallel=False, scenario=s)
+            best[label] = min(best[label], time.perf_counter() - t0)
+    us = {k: best[k] / steps[k] * 1e6 for k in labels}
+    base = q.scenarios.get("realistic")
+    t_real = best_time(lambda: realize(base.with_seed(int(rng.integers(1 << 30))), cfg.dt, 2000, 1), 3)
+    return {
+        "trajectory": traj,
+        "duration_s": duration,
+        "flights": int(A.shape[0]),
+        "us_per_step": us,
+        "over_nominal": {k: us[k] / us["nominal"] for k in labels},
+        "crashed": crashed,
+        "realize_ms": 1e3 * t_real,
+    }
+
+
 @entry_kernel
 def _bench_rk4(n: int, s0: FloatArray, U: FloatArray, mp: FloatArray, s: FloatArray, w: FloatArray) -> float:
     for _ in range(n):

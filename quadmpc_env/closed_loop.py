@@ -399,7 +399,8 @@ def divergence(w: FlightWork, err: float) -> int:
 def effort(w: FlightWork) -> None:
     """Accumulate the effort metrics of the period just flown, on the true state: the total variations of roll,
     pitch, yaw (``|angle(t_k+1) - angle(t_k)|``) and of the applied torques U2..U4, and the squared rotor-speed
-    rates ``((Omega(t_k+1) - Omega(t_k)) / dt)^2`` (each rotor's mean rate over the period)."""
+    rates ``((Omega(t_k+1) - Omega(t_k)) / dt)^2`` (each rotor's mean rate over the period; summed here without
+    the ``dt^2``, which :func:`finalize` divides by once)."""
     acc = w.acc
     x = w.x
     for i in range(3):
@@ -409,10 +410,9 @@ def effort(w: FlightWork) -> None:
         u = w.ua[1 + i]
         acc[A_TV_TORQUE] += abs(u - acc[A_PREV_U2 + i])
         acc[A_PREV_U2 + i] = u
-    inv_dt = 1.0 / w.cfg[C_DT]
     for i in range(4):
         o = x[12 + i]
-        r = (o - acc[A_PREV_OM1 + i]) * inv_dt
+        r = o - acc[A_PREV_OM1 + i]
         acc[A_SUM_ROTOR_RATE2] += r * r
         acc[A_PREV_OM1 + i] = o
 
@@ -422,7 +422,7 @@ def measure(w: FlightWork, r_next: FloatArray, k: int) -> int:
     """The true state at t_k+1: non-finite, or its tracking error (eq. (35)), the effort metrics and the
     divergence checks -> a status."""
     s = w.x
-    for i in range(s.shape[0]):
+    for i in range(12):  # the rotor speeds are finite when these are (clipped square roots of the inputs)
         if not math.isfinite(s[i]):
             return S_NONFINITE
     err = track_error(w, r_next, k)
@@ -447,16 +447,22 @@ def record_start(w: FlightWork) -> None:
 
 @inline_kernel
 def record_step(w: FlightWork, k: int, n_steps: int) -> None:
-    """Store control period k in the recording: its inputs (commanded, and applied at its end), attitude references
-    and measurement, and the state at ``t_k+1``.
+    """Store control period k in the recording: its inputs (commanded, and applied at its end when a scenario's
+    rotors make them differ), attitude references, measurement (when a scenario's sensing makes it differ from the
+    state), and the state at ``t_k+1``.
 
     The last period's inputs are repeated at row ``n_steps`` so every recorded array has ``n_steps + 1`` rows.
     """
+    rotors = w.scn[X_ROTORS] != 0.0  # otherwise the applied inputs are the commanded ones
+    sensed = w.scn[X_SENSE] != 0.0  # otherwise the measurement is the state
     for i in range(4):
         w.rec_u[k, i] = w.u[i]
-        w.rec_ua[k, i] = w.ua[i]
-    for i in range(w.y.shape[0]):
-        w.rec_y[k, i] = w.y[i]
+    if rotors:
+        for i in range(4):
+            w.rec_ua[k, i] = w.ua[i]
+    if sensed:
+        for i in range(w.y.shape[0]):
+            w.rec_y[k, i] = w.y[i]
     for i in range(3):
         w.rec_att[k, i] = w.att[i]
     for i in range(w.x.shape[0]):
@@ -464,9 +470,11 @@ def record_step(w: FlightWork, k: int, n_steps: int) -> None:
     if k + 1 == n_steps:
         for i in range(4):
             w.rec_u[k + 1, i] = w.u[i]
-            w.rec_ua[k + 1, i] = w.ua[i]
-        for i in range(w.y.shape[0]):
-            w.rec_y[k + 1, i] = w.y[i]
+            if rotors:
+                w.rec_ua[k + 1, i] = w.ua[i]
+        if sensed:
+            for i in range(w.y.shape[0]):
+                w.rec_y[k + 1, i] = w.y[i]
         for i in range(3):
             w.rec_att[k + 1, i] = w.att[i]
 
@@ -507,7 +515,7 @@ def finalize(w: FlightWork, status: int, steps: int, out: FloatArray) -> None:
     for i in range(3):
         out[R_ROLL_TV + i] = acc[A_TV_PHI + i] / flown if steps > 0 else 0.0
     out[R_TORQUE_TV] = acc[A_TV_TORQUE] / flown if steps > 0 else 0.0
-    out[R_ROTOR_RATE_RMS] = math.sqrt(acc[A_SUM_ROTOR_RATE2] / (4 * steps)) if steps > 0 else 0.0
+    out[R_ROTOR_RATE_RMS] = math.sqrt(acc[A_SUM_ROTOR_RATE2] / (4 * steps)) / cfg[C_DT] if steps > 0 else 0.0
 
 
 __all__ = [

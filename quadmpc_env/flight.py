@@ -32,7 +32,7 @@ from quadmpc_env.config import FlightConfig
 from quadmpc_env.errors import InvalidConfig, InvalidParameters
 from quadmpc_env.mpc import REF_A, REF_P, REF_V
 from quadmpc_env.params import MPC_PID_SPACE, ControllerParams
-from quadmpc_env.realism import FlightScenario, flight_scenario
+from quadmpc_env.realism import X_ROTORS, X_SENSE, FlightScenario, flight_scenario
 from quadmpc_env.scenario import Scenario
 from quadmpc_env.space import ParameterSpace, as_real_array
 from quadmpc_env.trajectories import Trajectory, get
@@ -345,7 +345,7 @@ def fly(
         from quadmpc_env.numba_engine import fly_flight
 
         fly_flight(w, True, rec.out)
-    return rec.flight(p, traj.name, prep.position, cfg, scn)
+    return rec.flight(p, traj.name, prep.position, cfg, scn, None if fs is None else fs.scn)
 
 
 @dataclass(frozen=True, eq=False)
@@ -377,19 +377,28 @@ class Recording:
         ref_p: FloatArray,
         cfg: FlightConfig,
         scenario: Scenario | None = None,
+        scn: FloatArray | None = None,
     ) -> Flight:
-        """The :class:`Flight` of the flown part (``steps + 1`` rows; a divergent flight's last inputs are NaN)."""
+        """The :class:`Flight` of the flown part (``steps + 1`` rows; a divergent flight's last inputs are NaN).
+
+        ``scn``: the flight's packed scenario settings (None: the ideal flight), which say whether the kernel
+        recorded the applied inputs and the measurements (otherwise they are the inputs and the state).
+        """
         metrics = metrics_from_row(self.out, cfg, scenario)
         steps = int(metrics["steps"])
         n = steps + 1
+        state = self.state[:n, :12]
+        # without a scenario's rotors (sensing), the applied inputs are the commanded ones (the measurement the
+        # state): the same arrays, not recorded twice
+        applied = self.applied[:n] if scn is not None and scn[X_ROTORS] else self.inputs[:n]
+        sensed = scn is not None and bool(scn[X_SENSE])
+        measured = self.measured[:n] if sensed else state
         if steps < self.inputs.shape[0] - 1:  # stopped early: no inputs were applied from t[steps] on
-            self.inputs[steps] = np.nan
-            self.attitude_ref[steps] = np.nan
-            self.applied[steps] = np.nan
-            self.measured[steps] = np.nan
+            for a in (self.inputs, self.attitude_ref, applied) + ((measured,) if sensed else ()):
+                a[steps] = np.nan
         return Flight(
             t=np.arange(n, dtype=np.float64) * cfg.dt,
-            state=self.state[:n, :12],
+            state=state,
             reference=np.array(ref_p[:n]),
             attitude_ref=self.attitude_ref[:n],
             inputs=self.inputs[:n],
@@ -398,9 +407,9 @@ class Recording:
             trajectory=trajectory,
             config=cfg,
             scenario=scenario,
-            applied_inputs=self.applied[:n],
+            applied_inputs=applied,
             rotor_speeds=self.state[:n, 12:],
-            measured=self.measured[:n],
+            measured=measured,
         )
 
 

@@ -84,6 +84,8 @@ X_LAG_MEAN2 = SCN_NAMES.index("lag_mean2")  # tau / (2 h) (1 - E^2): the mean of
 check_layout(globals(), "X_", SCN_NAMES)
 
 N_MEASURED = len(STATE_NAMES)
+#: Rows of the measurement ring buffer ``FlightWork.hist`` (the current one and MAX_DELAY_STEPS older ones).
+HIST_ROWS = MAX_DELAY_STEPS + 1
 #: The ideal flight's scenario arrays (never written; the streams read-only as :func:`realize`'s are, so the
 #: kernels see one array type for every flight).
 NOMINAL_SCN = np.zeros(N_SCENARIO)
@@ -173,8 +175,7 @@ def sense(w: FlightWork, k: int) -> None:
     """The controllers' view of period k: the measurement ``x + noise`` of ``delay_steps`` periods ago (ring buffer
     ``w.hist``; before that many periods exist, the first measurement)."""
     hist = w.hist
-    rows = hist.shape[0]
-    row = hist[k % rows]
+    row = hist[k % HIST_ROWS]  # a compile-time divisor
     nz = w.noise[k]
     x = w.x
     for i in range(w.y.shape[0]):
@@ -182,7 +183,7 @@ def sense(w: FlightWork, k: int) -> None:
     j = k - int(w.scn[X_DELAY_STEPS])
     if j < 0:
         j = 0
-    src = hist[j % rows]
+    src = hist[j % HIST_ROWS]
     for i in range(w.y.shape[0]):
         w.y[i] = src[i]
 
@@ -289,6 +290,7 @@ def scenario_plant_step(w: FlightWork, k: int) -> None:
 
 
 __all__ = [
+    "HIST_ROWS",
     "MAX_DELAY_STEPS",
     "NOMINAL_NOISE",
     "NOMINAL_SCN",

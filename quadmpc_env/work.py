@@ -31,7 +31,7 @@ from quadmpc_env.model import N_MODEL, N_PLANT, PLANT_STATE_NAMES, ROTOR_NAMES, 
 from quadmpc_env.mpc import N_REF
 from quadmpc_env.params import N_PARAMS
 from quadmpc_env.pid import N_PID_COEF, N_PID_STATE
-from quadmpc_env.realism import MAX_DELAY_STEPS, NOMINAL_NOISE, NOMINAL_SCN, NOMINAL_WIND
+from quadmpc_env.realism import HIST_ROWS, NOMINAL_NOISE, NOMINAL_SCN, NOMINAL_WIND
 
 #: State entries the controllers see (DESIGN.md's 12).
 N_MEASURED = len(STATE_NAMES)
@@ -143,7 +143,7 @@ class FlightWork(NamedTuple):
         hess: (2, nc, nc) this period's Hessians. chol: (2, nc, nc) their Cholesky factors.
         qp: (3, 5, nc) per QP (``QP_*``) its linear term, bounds, solution and unconstrained minimizer (``V_*``).
         qpv: (3, nc), qpm: (2, nc, nc), qpi: (2 nc,) box-QP scratch. gam: (2, nc) prediction-matrix scratch.
-        hist: (MAX_DELAY_STEPS + 1, N_MEASURED) the ring buffer of measurements a delay reads from.
+        hist: (HIST_ROWS, N_MEASURED) the ring buffer of measurements a delay reads from.
     """
 
     pv: FloatArray
@@ -192,7 +192,7 @@ class FlightWork(NamedTuple):
             pidc=z((3, N_PID_COEF)), pids=z((3, N_PID_STATE)),
             mpc_m=z((2, nc, nc)), mpc_f=z((2, nc, 2)), hess=z((2, nc, nc)), chol=z((2, nc, nc)),
             qp=z((3, len(QP_VECTORS), nc)), qpv=z((3, nc)), qpm=z((2, nc, nc)), qpi=np.zeros(2 * nc, dtype=np.int64),
-            gam=z((2, nc)), hist=z((MAX_DELAY_STEPS + 1, N_MEASURED)),
+            gam=z((2, nc)), hist=z((HIST_ROWS, N_MEASURED)),
         )  # fmt: skip
 
     def for_flight(

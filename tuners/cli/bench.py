@@ -10,7 +10,8 @@ One run measures (``quadmpc_env.bench`` for the engine parts):
 * the tuning loop: ``quadmpc tune``'s flights per second beside ``fly_batch`` flying the very same batches;
 * with ``--protocol-runs K``: K complete runs of every method of ``quadmpc reproduce`` at the paper's budget on
   all cores, projected to the 20-run protocol, their best fitness compared with the committed reproduction;
-* the OSQP reference path, batches on one and on all threads, a per-component profile and scaling tables.
+* the OSQP reference path, batches on one and on all threads, a per-component profile and scaling tables;
+* per control step under every named scenario beside the ideal flight (the same flights, alternately).
 
 Every comparison is a ratio of two things measured in the same run, so a loaded machine slows both. The targets
 (goals of the engine issue) are checks behind ``--check``, which prints PASS/FAIL and exits 1 on a failure; by
@@ -206,6 +207,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     if args.protocol_runs > 0:
         res["protocol"] = protocol_projection(args.protocol_runs)
     res["engines"] = eb.engines(quick=args.quick, osqp_flights=args.osqp_flights)
+    res["realism"] = eb.realism(quick=args.quick)
     res["profile"] = eb.profile(q.DEFAULT_PARAMS.replace(Np=20, Nc=5))
     res["scaling"] = eb.scaling(quick=args.quick)
     res["targets"] = targets(res)
@@ -230,6 +232,8 @@ def targets(r: dict[str, Any]) -> dict[str, bool | None]:
     p = r.get("protocol")
     t["protocol_20_runs_le_90min"] = None if p is None else p["projected_20_runs_min"] <= 90.0
     t["speedup_vs_osqp_ge_100"] = r["engines"]["speedup_numba_vs_osqp"] >= 100
+    real = r.get("realism")
+    t["realistic_step_le_1.3x_nominal"] = None if real is None else real["over_nominal"]["realistic"] <= 1.3
     return t
 
 
@@ -304,6 +308,19 @@ def format_report(r: dict[str, Any], check: bool = False) -> str:
         "us per control step by flight length (composite, 1 thread): "
         + ", ".join(f"{x['duration_s']:.0f} s {x['us_per_step']:.3f}" for x in r["scaling"]["length"]),
     ]
+    real = r.get("realism")
+    if real is not None:
+        lines += [
+            "",
+            f"per control step under each scenario beside the ideal flight ({real['flights']} {real['trajectory']} "
+            f"flights of {real['duration_s']:g} s, 1 thread, alternating; 'vanishing' = every effect at a vanishing "
+            "size, the physics alone):",
+            "  " + "".join(f"{k:>12}" for k in real["us_per_step"]),
+            "  " + "".join(f"{v:>9.3f} us" for v in real["us_per_step"].values()),
+            "  " + "".join(f"{v:>11.2f}x" for v in real["over_nominal"].values()),
+            f"  realistic / nominal {real['over_nominal']['realistic']:.2f}x; a new realization of realistic's "
+            f"streams (per scenario seed, cached) {real['realize_ms']:.1f} ms",
+        ]
     hs = r["scaling"]["horizon"]
     lines.append(f"us per control step by horizon ({hs['duration_s']:.0f} s composite):")
     lines.append("  Np \\ Nc " + "".join(f"{nc:>9}" for nc in hs["Nc"]))

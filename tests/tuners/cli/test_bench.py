@@ -5,6 +5,7 @@ from pathlib import Path
 
 import pytest
 
+import quadmpc_env as q
 from quadmpc_env.bench import find_reference
 from tuners.cli import main
 from tuners.cli.bench import format_report, targets
@@ -42,6 +43,12 @@ def test_bench_quick_reports_every_figure(tmp_path: Path, capsys: pytest.Capture
         )
         assert "beside the hand-written reference" in text and s["cold_over_reference"] > 0
     assert len(r["scaling"]["horizon"]["us_per_step"]) == 4 and png.read_bytes()[:4] == b"\x89PNG"
+    real = r["realism"]  # every named scenario beside the ideal flight, and the physics alone
+    assert {*q.scenarios.NAMES, "vanishing"} == set(real["us_per_step"]) and real["over_nominal"]["nominal"] == 1.0
+    assert real["over_nominal"]["realistic"] == pytest.approx(
+        real["us_per_step"]["realistic"] / real["us_per_step"]["nominal"]
+    )
+    assert "under each scenario beside the ideal flight" in text and "realistic / nominal" in text
     # --check: the same figures, the targets as PASS/FAIL lines; unmeasured ones are said so, not failed
     checked = format_report(r, check=True)
     assert "targets (--check):" in checked and "not measured  protocol_20_runs_le_90min" in checked
