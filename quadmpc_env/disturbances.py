@@ -94,6 +94,18 @@ def _shaping(tau: float, second_order: bool) -> tuple[FloatArray, FloatArray, Fl
 BURN_IN_TAUS = 20.0
 
 
+@functools.lru_cache(maxsize=256)
+def _filter_design(tau: float, second_order: bool, h: float) -> tuple[FloatArray, FloatArray, FloatArray, float]:
+    """``(Ad, chol(Qd), C, stationary output standard deviation)`` of a shaping filter discretized over ``h``
+    (independent of the seed: computed once per scenario geometry and flight step)."""
+    from scipy.linalg import solve_discrete_lyapunov
+
+    a, b, c = _shaping(tau, second_order)
+    ad, lq = _discrete_filter(a, b, h)
+    p = solve_discrete_lyapunov(ad, lq @ lq.T)  # stationary state covariance
+    return ad, lq, c, math.sqrt(float((c @ p @ c.T)[0, 0]))
+
+
 def _filtered_noise(
     rng: np.random.Generator, tau: float, sigma: float, second_order: bool, n: int, h: float
 ) -> FloatArray:
@@ -103,14 +115,11 @@ def _filtered_noise(
     the noise components (``c adj(zI - Ad) / det(zI - Ad)``, :func:`scipy.signal.lfilter`) after a burn-in of
     :data:`BURN_IN_TAUS` time constants.
     """
-    from scipy.linalg import solve_discrete_lyapunov
     from scipy.signal import lfilter
 
-    a, b, c = _shaping(tau, second_order)
-    ad, lq = _discrete_filter(a, b, h)
-    p = solve_discrete_lyapunov(ad, lq @ lq.T)  # stationary state covariance
-    scale = sigma / math.sqrt(float((c @ p @ c.T)[0, 0]))
-    k = a.shape[0]
+    ad, lq, c, c_std = _filter_design(tau, second_order, h)
+    scale = sigma / c_std
+    k = ad.shape[0]
     burn = int(math.ceil(BURN_IN_TAUS * tau / h))
     w = rng.standard_normal((burn + n, k)) @ lq.T
     c1 = c[0]

@@ -234,3 +234,29 @@ def test_effort_metrics_follow_their_definitions(scenario: str | None) -> None:
     assert all(
         math.isfinite(m[k]) and m[k] >= 0 for k in ("roll_tv", "pitch_tv", "yaw_tv", "torque_tv", "rotor_rate_rms")
     )
+
+
+def test_engines_agree_under_realistic_on_the_nominal_test_set(capfd: pytest.CaptureFixture[str]) -> None:
+    """test_engines.py's protocol under ``realistic`` (a scenario seed per flight): every flight the same
+    divergence verdict; the well-conditioned ones (a 1e-9 m nudge of the start moves the inputs < 1e-6) inputs to
+    1e-6 and fitness to 1e-6 relative. Measured: 36 flights, 16 diverged, 10 well-conditioned, max |dU| 2e-10."""
+    rng = np.random.default_rng(0)
+    base = q.encode(q.DEFAULT_PARAMS)
+    realistic = q.scenarios.get("realistic")
+    tracked = 0
+    for i in range(36):
+        v = np.clip(base + rng.normal(0, 0.35 if i < 24 else 0.1, 28), -1, 1)
+        traj, s = PAPER_TRAJECTORIES[i % 3], realistic.with_seed(i)
+        a = q.fly(v, traj, duration=6.0, scenario=s)
+        b = q.fly(v, traj, duration=6.0, scenario=s, engine="osqp")
+        assert a.crashed == b.crashed, i
+        if a.crashed:
+            continue
+        nudged = q.fly(v, traj, duration=6.0, scenario=s, start_position=(1e-9, -1e-9, 1e-9))
+        if np.abs(a.inputs - nudged.inputs).max() > 1e-6:
+            continue
+        tracked += 1
+        assert np.abs(a.inputs - b.inputs).max() <= 1e-6, i
+        assert a.fitness == pytest.approx(b.fitness, rel=1e-6)
+    capfd.readouterr()
+    assert tracked >= 5
