@@ -177,6 +177,15 @@ def test_a_vanishing_motor_lag_approaches_the_ideal_flight() -> None:
     assert np.abs(f.state - ideal.state).max() < 1e-12
 
 
+def test_the_lagged_plant_converges_in_the_plant_step() -> None:
+    """Rotor lag, wind and a thrust mismatch together, with finer plant steps (``substeps``): the state converges
+    at second order (the step-mean inputs are exact for the rotors, the body sees them held over each step)."""
+    s = Scenario(wind=(3.0, 1.0, 0.0), motor_tau=0.02, rotor_speed_max=300.0, plant=scale_model(TABLE1, thrust=0.95))
+    runs = [q.fly(q.DEFAULT_PARAMS, "hover", duration=5.0, scenario=s, substeps=n).state for n in (1, 2, 4, 16)]
+    e1, e2, e4 = (np.abs(r - runs[-1]).max() for r in runs[:3])
+    assert 3.0 < e1 / e2 < 5.0 and 3.0 < e2 / e4 < 5.0, (e1, e2, e4)
+
+
 def test_the_rotor_speed_bound_limits_the_thrust() -> None:
     """With Omega <= Omega_max the four rotors give at most U1 = 4 b Omega_max^2, whatever is commanded."""
     om_max = 218.0  # hover at 212.7 rad/s: 5 % thrust margin, less than the spiral's climb asks

@@ -51,5 +51,8 @@ def test_a_checkpoint_of_the_first_round_resumes_to_the_uninterrupted_result(tag
     if got.get("objective") is not None:  # today's FlightConfig has fields the old one lacked (all at defaults)
         old = want["objective"]["config"]
         got["objective"]["config"] = {k: v for k, v in got["objective"]["config"].items() if k in old}
+    if isinstance(got.get("best_metrics"), dict) and isinstance(want.get("best_metrics"), dict):
+        # metrics added since (the effort metrics, the scenario flown): the old ones must be the same numbers
+        got["best_metrics"] = {k: v for k, v in got["best_metrics"].items() if k in want["best_metrics"]}
     assert got == want
     shutil.rmtree(tmp_path, ignore_errors=True)
