@@ -49,7 +49,7 @@ from quadmpc_env.model import M_G, M_IX, M_IY, M_IZ, M_M, rk4_calm, rotor_speed_
 from quadmpc_env.mpc import REF_P, REF_V, altitude_problem, attitude_references, planar_problem, prediction_matrices
 from quadmpc_env.params import PARAM_NAMES
 from quadmpc_env.pid import pid_coefficients, pid_step
-from quadmpc_env.realism import X_AIR, X_ROTORS, X_SENSE, hover_rotor_speed, scenario_plant_step, sense
+from quadmpc_env.realism import X_AIR, X_DELAY_STEPS, X_ROTORS, X_SENSE, hover_rotor_speed, scenario_plant_step, sense
 from quadmpc_env.work import (
     A_FALLBACKS,
     A_LAST_ERR,
@@ -251,7 +251,7 @@ def observe(w: FlightWork, k: int) -> None:
         for i in range(w.y.shape[0]):
             w.y[i] = w.x[i]
     else:
-        sense(w, k)
+        sense(w.x, w.noise, w.hist, w.y, int(w.scn[X_DELAY_STEPS]), k)
 
 
 @inline_kernel
@@ -357,7 +357,7 @@ def plant_step(w: FlightWork, k: int) -> None:
         for i in range(4):
             w.ua[i] = u[i]
     else:
-        scenario_plant_step(w, k)
+        scenario_plant_step(x, w.u, w.ua, w.plant, w.ctrl, w.scn, w.wind, w.rk, w.cfg[C_DT], int(w.cfg[C_SUBSTEPS]), k)
 
 
 @inline_kernel

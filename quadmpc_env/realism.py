@@ -39,14 +39,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from quadmpc_env._jit import inline_kernel
+from quadmpc_env._jit import inline_kernel, kernel
 from quadmpc_env._layout import check_layout
 from quadmpc_env._types import FloatArray
-from quadmpc_env.config import C_DT, C_SUBSTEPS
 from quadmpc_env.disturbances import realize
 from quadmpc_env.model import (
     M_B,
@@ -61,9 +59,6 @@ from quadmpc_env.model import (
     rotor_speed_tuple,
 )  # fmt: skip
 from quadmpc_env.scenario import MAX_DELAY_STEPS, Scenario
-
-if TYPE_CHECKING:
-    from quadmpc_env.work import FlightWork
 
 #: The packed settings of a flight's scenario (``scn``), by name; ``X_*`` index it.
 SCN_NAMES: tuple[str, ...] = (
@@ -171,21 +166,19 @@ def hover_rotor_speed(mp: FloatArray, scn: FloatArray) -> float:
 
 
 @inline_kernel
-def sense(w: FlightWork, k: int) -> None:
-    """The controllers' view of period k: the measurement ``x + noise`` of ``delay_steps`` periods ago (ring buffer
-    ``w.hist``; before that many periods exist, the first measurement)."""
-    hist = w.hist
+def sense(x: FloatArray, noise: FloatArray, hist: FloatArray, y: FloatArray, delay: int, k: int) -> None:
+    """The controllers' view ``y`` of period k: the measurement ``x + noise[k]`` of ``delay`` periods ago (ring
+    buffer ``hist``; before that many periods exist, the first measurement)."""
     row = hist[k % HIST_ROWS]  # a compile-time divisor
-    nz = w.noise[k]
-    x = w.x
-    for i in range(w.y.shape[0]):
+    nz = noise[k]
+    for i in range(y.shape[0]):
         row[i] = x[i] + nz[i]
-    j = k - int(w.scn[X_DELAY_STEPS])
+    j = k - delay
     if j < 0:
         j = 0
     src = hist[j % HIST_ROWS]
-    for i in range(w.y.shape[0]):
-        w.y[i] = src[i]
+    for i in range(y.shape[0]):
+        y[i] = src[i]
 
 
 @inline_kernel
@@ -201,18 +194,29 @@ def _lag(c: float, o: float, lo: float, hi: float, e: float, a1: float, a2: floa
     return end, c + d * a1, c * c + 2.0 * c * d * a1 + d * d * a2
 
 
-@inline_kernel
-def scenario_plant_step(w: FlightWork, k: int) -> None:
-    """The plant over control period k under the scenario (module docstring); the inputs it gets at the end of the
-    period go to ``w.ua``, its rotor speeds to ``w.x[12:16]``."""
-    x = w.x
-    mp = w.plant
-    scn = w.scn
-    u = w.u
-    dt = w.cfg[C_DT]
-    n = int(w.cfg[C_SUBSTEPS])
+@kernel
+def scenario_plant_step(
+    x: FloatArray,
+    u: FloatArray,
+    ua: FloatArray,
+    mp: FloatArray,
+    ctrl: FloatArray,
+    scn: FloatArray,
+    wind: FloatArray,
+    rk: FloatArray,
+    dt: float,
+    n: int,
+    k: int,
+) -> None:
+    """The plant over control period k under the scenario (module docstring), with ``n`` RK4 steps of ``dt / n``:
+    the true state ``x`` (its rotor speeds in ``x[12:16]``), the commanded inputs ``u``, the true plant ``mp``, the
+    controllers' model ``ctrl``, the packed settings ``scn``, the realized ``wind``, the RK4 scratch ``rk``; the
+    inputs the plant gets at the end of the period go to ``ua``.
+
+    A kernel of its own, called with the arrays it reads (not inlined into the flight loop: it would double the
+    flight kernel's compile time).
+    """
     h = dt / n
-    air = scn[X_AIR] != 0.0
     rotors = scn[X_ROTORS] != 0.0
     lo = scn[X_ROTOR_MIN]
     hi = scn[X_ROTOR_MAX]
@@ -222,7 +226,7 @@ def scenario_plant_step(w: FlightWork, k: int) -> None:
     c1 = c2 = c3 = c4 = 0.0
     if rotors:
         # the controllers' mixer: eq. (7) inverted with the model's coefficients, then the rotor bounds
-        c1, c2, c3, c4 = rotor_speed_tuple(u, w.ctrl)
+        c1, c2, c3, c4 = rotor_speed_tuple(u, ctrl)
         c1 = min(max(c1, lo), hi)
         c2 = min(max(c2, lo), hi)
         c3 = min(max(c3, lo), hi)
@@ -241,18 +245,20 @@ def scenario_plant_step(w: FlightWork, k: int) -> None:
     u1, u2, u3, u4 = u[0], u[1], u[2], u[3]
     omega_r = x[12] - x[13] + x[14] - x[15]
     wx = wy = wz = 0.0
-    k1 = w.rk[0]
-    k2 = w.rk[1]
-    k3 = w.rk[2]
-    k4 = w.rk[3]
-    tmp = w.rk[4]
+    k1 = rk[0]
+    k2 = rk[1]
+    k3 = rk[2]
+    k4 = rk[3]
+    tmp = rk[4]
     for j in range(n):
-        if air:  # held over the RK4 step
-            wr = w.wind[k * n + j]
+        # the flags are read in the loop, not hoisted into locals: the compiler would otherwise duplicate the loop
+        # for each combination (compile time), for a branch that costs nothing
+        if scn[X_AIR] != 0.0:  # held over the RK4 step
+            wr = wind[k * n + j]
             wx = wr[0]
             wy = wr[1]
             wz = wr[2]
-        if rotors:
+        if scn[X_ROTORS] != 0.0:
             # eq. (7) is linear in the squared speeds: the mean inputs over the step are eq. (7) of their means
             n1, m1, q1 = _lag(c1, x[12], lo, hi, e, a1, a2)
             n2, m2, q2 = _lag(c2, x[13], lo, hi, e, a1, a2)
@@ -269,19 +275,18 @@ def scenario_plant_step(w: FlightWork, k: int) -> None:
             x[13] = n2
             x[14] = n3
             x[15] = n4
-        airspeed_derivative(x, u1, u2, u3, u4, omega_r, wx, wy, wz, mp, k1)
+        # classic RK4, its stages in a loop (one copy of eq. (6) to compile instead of four)
         for i in range(12):
-            tmp[i] = x[i] + 0.5 * h * k1[i]
-        airspeed_derivative(tmp, u1, u2, u3, u4, omega_r, wx, wy, wz, mp, k2)
-        for i in range(12):
-            tmp[i] = x[i] + 0.5 * h * k2[i]
-        airspeed_derivative(tmp, u1, u2, u3, u4, omega_r, wx, wy, wz, mp, k3)
-        for i in range(12):
-            tmp[i] = x[i] + h * k3[i]
-        airspeed_derivative(tmp, u1, u2, u3, u4, omega_r, wx, wy, wz, mp, k4)
+            tmp[i] = x[i]
+        for st in range(4):
+            airspeed_derivative(tmp, u1, u2, u3, u4, omega_r, wx, wy, wz, mp, rk[st])
+            if st < 3:
+                c = h if st == 2 else 0.5 * h
+                kst = rk[st]
+                for i in range(12):
+                    tmp[i] = x[i] + c * kst[i]
         for i in range(12):
             x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-    ua = w.ua
     if rotors:  # what the rotors give at the end of the period
         ua[0], ua[1], ua[2], ua[3] = rotor_inputs(x[12], x[13], x[14], x[15], mp)
     else:
