@@ -261,7 +261,7 @@ def _vanishing_scenario() -> Any:
 
 def realism(quick: bool = False) -> dict[str, Any]:
     """Microseconds per control step of every named scenario beside the ideal flight: the same batch of flights
-    (default parameters perturbed, composite, one thread), timed alternately, best of several rounds.
+    (default parameters perturbed, composite, one thread), timed alternately (CPU time), best of several rounds.
 
     ``vanishing`` has every effect of ``realistic`` at a vanishing size: its flights are the ideal ones, so its
     ratio is the cost of the physics alone; ``realistic``'s ratio adds what its harder flights cost the
@@ -285,11 +285,11 @@ def realism(quick: bool = False) -> dict[str, Any]:
         steps[label] = float(flown.sum())
         crashed[label] = int((flown < cfg.n_steps(duration)).sum())
     best = dict.fromkeys(labels, np.inf)
-    for _ in range(4 if quick else 12):
+    for _ in range(6 if quick else 20):
         for s, label in zip(scenarios, labels, strict=True):
-            t0 = time.perf_counter()
+            t0 = time.process_time()  # one thread: its CPU time, less disturbed by other load than the wall clock
             fly_batch(A, traj, duration=duration, parallel=False, scenario=s)
-            best[label] = min(best[label], time.perf_counter() - t0)
+            best[label] = min(best[label], time.process_time() - t0)
     us = {k: best[k] / steps[k] * 1e6 for k in labels}
     base = q.scenarios.get("realistic")
     t_real = best_time(lambda: realize(base.with_seed(int(rng.integers(1 << 30))), cfg.dt, 2000, 1), 3)
