@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import shutil
 import sys
 from pathlib import Path
@@ -98,6 +99,64 @@ def markdown_table(rows: list[dict[str, Any]], keys: list[str]) -> list[str]:
     return out
 
 
+def default_rows(study: Any) -> list[dict[str, Any]]:
+    """The hand-tuned default parameters (no tuning) at the same held-out scenario seeds: the reference row."""
+    from quadmpc_env.params import DEFAULT_PARAMS, encode
+    from tuners.experiments.protocol import RunSpec, held_out_evaluation
+
+    base = study.variants[0]
+    rows = []
+    for traj in base.trajectories:
+        spec = RunSpec("fixed", traj, 0, 1, flight=dict(base.flight), evaluate=dict(base.evaluate))
+        for e in held_out_evaluation(spec, encode(DEFAULT_PARAMS), spec.evaluate["scenarios"]).values():
+            f = np.asarray(e["fitness"], dtype=np.float64)
+            rows.append({
+                "variant": "default", "trajectory": traj, "tuner": "default", "scenario": e["scenario"], "runs": 1,
+                "flights": len(f), "mean": float(f.mean()), "median": float(np.median(f)), "worst": float(f.max()),
+                f"cvar_{ALPHA:g}": cvar(f), "crashes": e["crashes"], "roll_tv": e["roll_tv"],
+                "best_run_mean": float(f.mean()),
+            })  # fmt: skip
+    return rows
+
+
+def conclusions(rows: list[dict[str, Any]], result: dict[str, Any], trajectories: list[str]) -> list[str]:
+    """Statements computed from the tables (so a rerun cannot leave them stale)."""
+
+    def pick(variant: str, traj: str, scenario: str) -> list[dict[str, Any]]:
+        return [r for r in rows if r["variant"] == variant and r["trajectory"] == traj and r["scenario"] == scenario]
+
+    out = []
+    for traj in trajectories:
+        ideal, robust, default = (
+            pick("base", traj, "realistic"),
+            pick("realistic", traj, "realistic"),
+            pick("default", traj, "realistic"),
+        )
+        crash = lambda rs: f"{sum(r['crashes'] for r in rs)}/{sum(r['flights'] for r in rs)}"  # noqa: E731
+        med = lambda rs: ", ".join(f"{r['tuner']} {r['median']:.4g}" for r in rs)  # noqa: E731
+        out.append(
+            f"* **{traj}, held-out `realistic` flights:** parameters tuned under ideal conditions diverge in "
+            f"{crash(ideal)} flights (medians {med(ideal)}); tuned under `realistic`, in {crash(robust)} "
+            f"(medians {med(robust)}); the untuned hand-tuned defaults in {crash(default)} (median {med(default)})."
+        )
+        nominal_ideal, nominal_robust = pick("base", traj, "nominal"), pick("realistic", traj, "nominal")
+        out.append(
+            f"* **{traj}, the price of robustness on the ideal plant:** nominal fitness of the ideal-tuned sets "
+            f"{med(nominal_ideal)}; of the realistic-tuned sets {med(nominal_robust)} (medians)."
+        )
+    for c in result["claims"]:
+        held = [f"{v}: {t}" for v, per in c["per_variant"].items() for t, vd in per.items() if vd["verdict"] == "holds"]
+        rev = [
+            f"{v}: {t}" for v, per in c["per_variant"].items() for t, vd in per.items() if vd["verdict"] == "reversed"
+        ]
+        n = sum(len(per) for per in c["per_variant"].values())
+        out.append(
+            f"* **{c['claim']}** (of {n} tables): holds on {', '.join(held) or 'none'}; reversed on "
+            f"{', '.join(rev) or 'none'}; not significant elsewhere."
+        )
+    return out
+
+
 def fig5(study: Any, out: Path) -> list[tuple[str, str, dict[str, Any]]]:
     """(d): per trajectory, the best COOP-PSO run of each variant (lowest held-out realistic mean) flown in
     ``realistic`` at the first held-out seed; returns (png, caption, metrics)."""
@@ -133,7 +192,7 @@ def fig5(study: Any, out: Path) -> list[tuple[str, str, dict[str, Any]]]:
 def report(study: Any, out: Path, command: str) -> Path:
     from tuners.experiments.study_report import analyse
 
-    rows = scenario_rows(study, out)
+    rows = scenario_rows(study, out) + default_rows(study)
     keys = ["variant", "trajectory", "tuner", "scenario", "runs", "flights", "mean", "median", "worst",
             f"cvar_{ALPHA:g}", "crashes", "roll_tv", "best_run_mean"]  # fmt: skip
     with (out / "scenarios.csv").open("w", newline="") as fh:
@@ -142,18 +201,24 @@ def report(study: Any, out: Path, command: str) -> Path:
         w.writerows(rows)
     result = analyse(study, out)
     plots = fig5(study, out)
+    meta = out / "study-meta.json"
+    run_commands = [c["command"] for c in json.loads(meta.read_text()).get("commands", [])] if meta.exists() else []
     labels = {v.name: v.label for v in study.variants}
     md = [
         "# Robustness: tuned under ideal and realistic conditions, flown under every scenario", "",
-        f"Produced by: `{command}` (the study spec: `examples/studies/robustness.toml`; the study's own report: "
-        "[study.md](study.md))", "",
+        f"Produced by: `{command}` (the study spec: `examples/studies/robustness.toml`; the runs: "
+        f"{', '.join(f'`{c}`' for c in run_commands) or 'none recorded'}; the study's own report: "
+        "[study.md](study.md))",
+        "",
         f"Fitness is eq. (35) on the true state, lower is better. Each cell pools every finished run's best parameters "
         f"flown at the held-out scenario seeds (1000-1019; no run trained on them): mean and median over those "
         f"flights, worst = the largest, CVaR = the mean of the worst {ALPHA:.0%}, crashes = diverged flights, roll TV "
         "= total variation of the roll angle per second (rad/s), best run = the lowest per-run mean.", "",
     ]  # fmt: skip
-    for part, name in (("(a)", "base"), ("(b)", "realistic")):
-        md += [f"## {part} {labels.get(name, name)}", ""]
+    md += ["## What holds", "", *conclusions(rows, result, list(study.variants[0].trajectories)), ""]
+    labels["default"] = "reference: the hand-tuned default parameters (untuned), at the same held-out seeds"
+    for name in ("base", "realistic", "default"):
+        md += [f"## {labels.get(name, name)}", ""]
         for traj in study.variants[0].trajectories:
             sel = [r for r in rows if r["variant"] == name and r["trajectory"] == traj]
             if sel:
