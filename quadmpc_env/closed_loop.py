@@ -2,8 +2,8 @@
 
 A control period at ``t_k = k dt``:
 
-1. :func:`observe`: the controllers' view ``y`` of the plant state ``x`` (exact, or under a scenario noisy and
-   delayed: ``realism.sense``);
+1. :func:`observe`: the controllers' view ``y`` of the plant state ``x``, exact (under a scenario,
+   :func:`observe_scenario`: noisy and delayed, ``realism.sense``);
 2. :func:`altitude_qp`: the altitude QP of eqs. (12)-(16); the engine solves it; :func:`thrust` applies the
    first move (eq. (17)) -> U1;
 3. :func:`planar_qp`: the x and y QPs of eqs. (18)-(20) with that U1; the engine solves them -> u_x, u_y
@@ -12,8 +12,8 @@ A control period at ``t_k = k dt``:
    angular accelerations;
 5. :func:`apply_inputs`: :func:`torques` (eq. (26), ``U2..U4 = I u``), then :func:`saturate` (the limits of
    section 3.2) -> the U held over the period;
-6. :func:`plant_step`: RK4 of eq. (6) over ``[t_k, t_k+1]`` (under a scenario in moving air, with rotor
-   dynamics: ``realism.scenario_plant_step``);
+6. :func:`plant_step`: RK4 of eq. (6) over ``[t_k, t_k+1]`` (under a scenario, :func:`plant_step_scenario`:
+   in moving air, with rotor dynamics, ``realism.scenario_plant_step``);
 7. :func:`measure`: the true state at ``t_k+1``: :func:`track_error` (its eq. (35) sample), the effort metrics
    (:func:`effort`), then :func:`divergence` -> a status.
 
@@ -21,6 +21,10 @@ The compiled engine (``numba_engine.py``), the OSQP reference path (``osqp_engin
 (``pid_cascade.py``, which replaces steps 2-3) run exactly these kernels; the engines differ only in the QP
 solver. :func:`start_flight` sets a bundle up for a flight (its per-flight constants are computed there once),
 :func:`finalize` turns the accumulators into the result row.
+
+The ``*_scenario`` steps are separate kernels so that a flight loop without them (the ideal flight's) does not
+contain the realism kernels at all: compiling those costs about a third of a cold start, which an ideal flight
+should not pay.
 """
 
 from __future__ import annotations
@@ -245,11 +249,17 @@ def start_mpc(w: FlightWork) -> None:
 
 @inline_kernel
 def observe(w: FlightWork, k: int) -> None:
-    """The state the controllers see in period k: the plant state, exactly, or the scenario's measurement of it
-    (``realism.sense``: noisy, delayed)."""
+    """The state the controllers see in period k of an ideal flight: the plant state, exactly."""
+    for i in range(w.y.shape[0]):
+        w.y[i] = w.x[i]
+
+
+@inline_kernel
+def observe_scenario(w: FlightWork, k: int) -> None:
+    """The state the controllers see in period k under a scenario: :func:`observe`'s, or with imperfect sensing
+    the scenario's measurement of it (``realism.sense``: noisy, delayed)."""
     if w.scn[X_SENSE] == 0.0:
-        for i in range(w.y.shape[0]):
-            w.y[i] = w.x[i]
+        observe(w, k)
     else:
         sense(w.x, w.noise, w.hist, w.y, int(w.scn[X_DELAY_STEPS]), k)
 
@@ -339,25 +349,33 @@ def apply_inputs(w: FlightWork, u1: float, a_phi: float, a_theta: float, a_psi: 
 
 @inline_kernel
 def plant_step(w: FlightWork, k: int) -> None:
-    """The plant over control period k: RK4 of eq. (6) with ``w.u`` held (``substeps`` steps of dt/substeps),
-    or under a scenario with moving air or rotor dynamics ``realism.scenario_plant_step``.
+    """The ideal plant over control period k: RK4 of eq. (6) with ``w.u`` held (``substeps`` steps of dt/substeps).
 
-    Either way ``w.ua`` gets the inputs applied at the end of the period and ``w.x[12:16]`` the rotor speeds
-    (for an ideal plant, those eq. (7) inverted gives for ``w.u``: the speeds of the gyroscopic term).
+    ``w.ua`` gets the inputs applied (``w.u``) and ``w.x[12:16]`` the rotor speeds eq. (7) inverted gives for
+    ``w.u`` (the speeds of the gyroscopic term).
     """
     x = w.x
+    u = w.u
+    o1, o2, o3, o4 = rotor_speed_tuple(u, w.plant)
+    rk4_calm(x, u, o1 - o2 + o3 - o4, w.cfg[C_DT], int(w.cfg[C_SUBSTEPS]), w.plant, w.rk)
+    x[12] = o1
+    x[13] = o2
+    x[14] = o3
+    x[15] = o4
+    for i in range(4):
+        w.ua[i] = u[i]
+
+
+@inline_kernel
+def plant_step_scenario(w: FlightWork, k: int) -> None:
+    """The plant over control period k under a scenario: :func:`plant_step`'s, or with moving air or rotor
+    dynamics ``realism.scenario_plant_step`` (which writes ``w.ua`` and ``w.x[12:16]`` likewise)."""
     if w.scn[X_AIR] == 0.0 and w.scn[X_ROTORS] == 0.0:
-        u = w.u
-        o1, o2, o3, o4 = rotor_speed_tuple(u, w.plant)
-        rk4_calm(x, u, o1 - o2 + o3 - o4, w.cfg[C_DT], int(w.cfg[C_SUBSTEPS]), w.plant, w.rk)
-        x[12] = o1
-        x[13] = o2
-        x[14] = o3
-        x[15] = o4
-        for i in range(4):
-            w.ua[i] = u[i]
+        plant_step(w, k)
     else:
-        scenario_plant_step(x, w.u, w.ua, w.plant, w.ctrl, w.scn, w.wind, w.rk, w.cfg[C_DT], int(w.cfg[C_SUBSTEPS]), k)
+        scenario_plant_step(
+            w.x, w.u, w.ua, w.plant, w.ctrl, w.scn, w.wind, w.rk, w.cfg[C_DT], int(w.cfg[C_SUBSTEPS]), k
+        )
 
 
 @inline_kernel
@@ -534,8 +552,10 @@ __all__ = [
     "initial_state",
     "measure",
     "observe",
+    "observe_scenario",
     "planar_qp",
     "plant_step",
+    "plant_step_scenario",
     "record_start",
     "record_step",
     "saturate",

@@ -342,9 +342,9 @@ def fly(
 
         fly_flight_osqp(w, True, rec.out)
     else:
-        from quadmpc_env.numba_engine import fly_flight
+        from quadmpc_env.numba_engine import flight_kernel
 
-        fly_flight(w, True, rec.out)
+        flight_kernel(fs is not None and fs.realistic)(w, True, rec.out)
     return rec.flight(p, traj.name, prep.position, cfg, scn, None if fs is None else fs.scn)
 
 

@@ -1,9 +1,13 @@
 """The compiled flight engine: one compiled kernel per flight, and batches spread over a few threads.
 
 :func:`fly_flight` is the whole closed loop of one flight in one numba kernel: the step kernels of
-``closed_loop`` with every QP solved by the exact active-set solver of ``boxqp``. It is the only kernel the
-engine compiles: ``fly`` (recording), ``fly_batch`` (serial or threaded), both environments and the tuners all
-call it, so a fresh process compiles once, whatever it does first.
+``closed_loop`` with every QP solved by the exact active-set solver of ``boxqp``. It flies the ideal flight (and
+a scenario that only changes the plant's parameters); :func:`fly_flight_realistic`, the same loop with the
+scenario steps (``closed_loop.observe_scenario``, ``closed_loop.plant_step_scenario``), flies moving air, rotor
+dynamics and imperfect sensing. They are the only kernels the engine compiles, each once, when a flight first
+needs it: ``fly`` (recording), ``fly_batch`` (serial or threaded), both environments and the tuners all call
+them (:func:`flight_kernel` picks, once per batch), so a fresh process compiles the ideal flight's kernel once,
+whatever it does first, and the realism only if it flies a scenario that needs it.
 
 Batches (:func:`run_batch`) run the same kernel on a handful of Python threads (kept between batches): the
 kernel releases the GIL (``nogil``), each thread takes the next flight from a shared counter and flies it with
@@ -39,8 +43,10 @@ from quadmpc_env.closed_loop import (
     horizons,
     measure,
     observe,
+    observe_scenario,
     planar_qp,
     plant_step,
+    plant_step_scenario,
     record_start,
     record_step,
     start_flight,
@@ -52,49 +58,78 @@ from quadmpc_env.realism import FlightScenario
 from quadmpc_env.work import QP_X, QP_Y, QP_Z, SUB_XY, SUB_Z, V_F, V_LB, V_UB, V_X, FlightWork
 
 
-@announced_entry_kernel("the flight engine")
-def fly_flight(w: FlightWork, record: bool, out: FloatArray) -> None:
-    """Fly the flight of ``w``'s inputs (``FlightWork.for_flight``); write its result row into ``out`` (N_RESULT,).
+def _flight_kernel(realism: bool, what: str) -> Callable[[FlightWork, bool, FloatArray], None]:
+    """The flight kernel, with (``realism``) or without the scenario steps of ``closed_loop``.
 
-    With ``record`` the state, inputs and attitude references of every instant go to ``w.rec_x``, ``w.rec_u``,
-    ``w.rec_att`` (n_steps + 1 rows; rows after a divergence are left as they were).
+    ``realism`` is a constant of the kernel (a closure variable): numba prunes the branch it does not take before
+    typing, so the kernel without realism contains none of its code (nor compiles it). Both kernels come from
+    this one definition and are cached on disk side by side (numba keys a closure's cache entry by its variables).
     """
-    start_flight(w)
-    start_mpc(w)
-    if record:
-        record_start(w)
-    n_steps = int(w.cfg[C_NSTEPS])
-    nc, _ = horizons(w.pv)
-    ref = w.ref
-    hz = w.hess[SUB_Z]
-    lz = w.chol[SUB_Z]
-    hxy = w.hess[SUB_XY]
-    lxy = w.chol[SUB_XY]
-    qz = w.qp[QP_Z]
-    qx = w.qp[QP_X]
-    qy = w.qp[QP_Y]
-    status = S_OK
-    steps = 0
-    for k in range(n_steps):
-        observe(w, k)
-        u1ref = altitude_qp(w, ref[k])
-        ok = cholesky(hz, nc, lz)
-        sz = solve_box_qp_factored(hz, lz, ok, qz[V_F], qz[V_LB], qz[V_UB], qz[V_X], w.qpv, w.qpm, w.qpi)
-        u1 = thrust(w, u1ref)
-        uxr, uyr = planar_qp(w, ref[k], u1)
-        ok = cholesky(hxy, nc, lxy)  # one factorization for the x and the y QP (same Hessian)
-        sx, sy = solve_box_qp_pair(hxy, lxy, ok, qx, qy, w.qpv, w.qpm, w.qpi)
-        count_fallbacks(w, sz, sx, sy)
-        a_phi, a_theta, a_psi = attitude_loop(w, qx[V_X, 0] + uxr, qy[V_X, 0] + uyr)
-        apply_inputs(w, u1, a_phi, a_theta, a_psi)
-        plant_step(w, k)
-        status = measure(w, ref[k + 1], k)
-        steps = k + 1
+
+    @announced_entry_kernel(what)
+    def fly_flight(w: FlightWork, record: bool, out: FloatArray) -> None:
+        """Fly the flight of ``w``'s inputs (``FlightWork.for_flight``); write its result row into ``out``
+        (N_RESULT,).
+
+        With ``record`` the state, inputs and attitude references of every instant go to ``w.rec_x``,
+        ``w.rec_u``, ``w.rec_att`` (n_steps + 1 rows; rows after a divergence are left as they were).
+        """
+        start_flight(w)
+        start_mpc(w)
         if record:
-            record_step(w, k, n_steps)
-        if status != S_OK:
-            break
-    finalize(w, status, steps, out)
+            record_start(w)
+        n_steps = int(w.cfg[C_NSTEPS])
+        nc, _ = horizons(w.pv)
+        ref = w.ref
+        hz = w.hess[SUB_Z]
+        lz = w.chol[SUB_Z]
+        hxy = w.hess[SUB_XY]
+        lxy = w.chol[SUB_XY]
+        qz = w.qp[QP_Z]
+        qx = w.qp[QP_X]
+        qy = w.qp[QP_Y]
+        status = S_OK
+        steps = 0
+        for k in range(n_steps):
+            if realism:
+                observe_scenario(w, k)
+            else:
+                observe(w, k)
+            u1ref = altitude_qp(w, ref[k])
+            ok = cholesky(hz, nc, lz)
+            sz = solve_box_qp_factored(hz, lz, ok, qz[V_F], qz[V_LB], qz[V_UB], qz[V_X], w.qpv, w.qpm, w.qpi)
+            u1 = thrust(w, u1ref)
+            uxr, uyr = planar_qp(w, ref[k], u1)
+            ok = cholesky(hxy, nc, lxy)  # one factorization for the x and the y QP (same Hessian)
+            sx, sy = solve_box_qp_pair(hxy, lxy, ok, qx, qy, w.qpv, w.qpm, w.qpi)
+            count_fallbacks(w, sz, sx, sy)
+            a_phi, a_theta, a_psi = attitude_loop(w, qx[V_X, 0] + uxr, qy[V_X, 0] + uyr)
+            apply_inputs(w, u1, a_phi, a_theta, a_psi)
+            if realism:
+                plant_step_scenario(w, k)
+            else:
+                plant_step(w, k)
+            status = measure(w, ref[k + 1], k)
+            steps = k + 1
+            if record:
+                record_step(w, k, n_steps)
+            if status != S_OK:
+                break
+        finalize(w, status, steps, out)
+
+    return fly_flight
+
+
+#: The flight kernel of the ideal flight, and of a scenario that only changes the plant's parameters.
+fly_flight = _flight_kernel(False, "the flight engine")
+#: The flight kernel of a scenario with moving air, rotor dynamics or imperfect sensing (compiled when first needed).
+fly_flight_realistic = _flight_kernel(True, "the flight engine's realism (wind, rotors, sensors)")
+
+
+def flight_kernel(realistic: bool) -> Callable[[FlightWork, bool, FloatArray], None]:
+    """The kernel that flies a flight: :data:`fly_flight_realistic` when ``realistic``
+    (``FlightScenario.realistic``), else :data:`fly_flight`."""
+    return fly_flight_realistic if realistic else fly_flight
 
 
 def _n_threads() -> int:
@@ -233,15 +268,18 @@ def run_batch(
     out = np.zeros((P.shape[0], N_RESULT))
     Pc = np.ascontiguousarray(P, dtype=np.float64)
 
+    # one kernel for the whole batch: an ideal row flies bit-identically in either
+    fly = flight_kernel(scenarios is not None and any(fs is not None and fs.realistic for fs in scenarios))
+
     def fly_one(i: int, w: FlightWork) -> None:
         fs = None if scenarios is None else scenarios[i]
         if fs is None:
-            fly_flight(w.for_flight(Pc[i], cfg, plant, ctrl, ref), False, out[i])
+            fly(w.for_flight(Pc[i], cfg, plant, ctrl, ref), False, out[i])
         else:
-            fly_flight(w.for_flight(Pc[i], cfg, fs.plant, ctrl, ref, scenario=fs.arrays), False, out[i])
+            fly(w.for_flight(Pc[i], cfg, fs.plant, ctrl, ref, scenario=fs.arrays), False, out[i])
 
     map_flights([control_horizon(Pc[i]) for i in range(Pc.shape[0])], fly_one, parallel)
     return out
 
 
-__all__ = ["fly_flight", "map_flights", "run_batch"]
+__all__ = ["flight_kernel", "fly_flight", "fly_flight_realistic", "map_flights", "run_batch"]

@@ -31,9 +31,9 @@ from quadmpc_env.closed_loop import (
     count_fallbacks,
     finalize,
     measure,
-    observe,
+    observe_scenario,
     planar_qp,
-    plant_step,
+    plant_step_scenario,
     record_start,
     record_step,
     start_flight,
@@ -115,7 +115,7 @@ def _begin(w: FlightWork, record: bool) -> None:
 
 @announced_entry_kernel("the OSQP engine's compiled steps")
 def _altitude(w: FlightWork, k: int) -> float:
-    observe(w, k)
+    observe_scenario(w, k)
     return altitude_qp(w, w.ref[k])
 
 
@@ -131,7 +131,7 @@ def _end_period(w: FlightWork, k: int, u1: float, uxr: float, uyr: float, failed
     count_fallbacks(w, -1 if failed > 0 else 1, -1 if failed > 1 else 1, -1 if failed > 2 else 1)
     a_phi, a_theta, a_psi = attitude_loop(w, w.qp[QP_X, V_X, 0] + uxr, w.qp[QP_Y, V_X, 0] + uyr)
     apply_inputs(w, u1, a_phi, a_theta, a_psi)
-    plant_step(w, k)
+    plant_step_scenario(w, k)
     status = measure(w, w.ref[k + 1], k)
     if record:
         record_step(w, k, int(w.cfg[C_NSTEPS]))

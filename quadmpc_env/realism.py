@@ -106,6 +106,12 @@ class FlightScenario:
     noise: FloatArray
 
     @property
+    def realistic(self) -> bool:
+        """Whether the flight needs the realism kernels (moving air, rotor dynamics or imperfect sensing); a
+        scenario that only changes the plant's parameters flies the ideal flight's kernel."""
+        return bool(self.scn[X_AIR] or self.scn[X_ROTORS] or self.scn[X_SENSE])
+
+    @property
     def arrays(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``(scn, wind, noise)``, as ``FlightWork.for_flight`` takes them."""
         return self.scn, self.wind, self.noise
