@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import subprocess
 import sys
 from pathlib import Path
 
@@ -116,3 +117,26 @@ def test_a_first_call_that_compiles_says_so_once_on_stderr(
     monkeypatch.setattr(_jit, "COMPILE_NOTICE_AFTER", 60.0)
     _jit.announced_entry_kernel("a quiet kernel")(double)(a)  # done long before the notice is due
     assert capfd.readouterr().err == ""
+
+
+_IDEAL_ONLY = """
+import numpy as np, quadmpc_env as q
+from quadmpc_env import numba_engine, realism
+from quadmpc_env.scenario import Scenario, scale_model
+q.fly(q.DEFAULT_PARAMS, "spiral", duration=1.0)
+heavier = Scenario(plant=scale_model(q.QuadrotorModel(), mass=1.2))  # changes the plant's parameters only
+q.fly_batch(np.zeros((2, 28)), "spiral", duration=1.0, scenario=[None, heavier])
+assert numba_engine.fly_flight.dispatcher.signatures
+assert not numba_engine.fly_flight_realistic.dispatcher.signatures
+assert not realism.scenario_plant_step.dispatcher.signatures
+q.fly(q.DEFAULT_PARAMS, "spiral", duration=1.0, scenario="windy")
+assert numba_engine.fly_flight_realistic.dispatcher.signatures
+"""
+
+
+@pytest.mark.skipif(_jit.DISABLE_JIT, reason="nothing is compiled without the JIT")
+def test_ideal_flights_neither_compile_nor_load_the_realism() -> None:
+    """A fresh process flying ideal flights (and a scenario that only changes the plant's parameters) uses the
+    kernel without the realism steps; the first flight in wind brings in the other one."""
+    run = subprocess.run([sys.executable, "-c", _IDEAL_ONLY], capture_output=True, text=True, check=False)
+    assert run.returncode == 0, run.stderr
