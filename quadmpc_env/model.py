@@ -287,15 +287,11 @@ def rk4_step(s: FloatArray, U: FloatArray, dt: float, substeps: int, mp: FloatAr
     rk4_calm(s, U, residual_rotor_speed(U, mp), dt, substeps, mp, work)
 
 
-@kernel
+@inline_kernel
 def rk4_calm(
     s: FloatArray, U: FloatArray, omega_r: float, dt: float, substeps: int, mp: FloatArray, work: FloatArray
 ) -> None:
-    """:func:`rk4_step` with the gyroscopic speed ``omega_r`` given (the nominal flight's plant step).
-
-    A kernel of its own (called, not inlined): compiled and cached once for every flight kernel that calls it,
-    and kept out of the flight loop's body (a smaller loop compiles faster), as ``rk4_step`` was before it.
-    """
+    """:func:`rk4_step` with the gyroscopic speed ``omega_r`` given (the nominal flight's plant step)."""
     h = dt / substeps
     k1 = work[0]
     k2 = work[1]
