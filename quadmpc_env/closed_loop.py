@@ -23,7 +23,7 @@ solver. :func:`start_flight` sets a bundle up for a flight (its per-flight const
 :func:`finalize` turns the accumulators into the result row.
 
 The ``*_scenario`` steps are separate kernels so that a flight loop without them (the ideal flight's) does not
-contain the realism kernels at all (compiling them added about 2-3 s of CPU to an ideal flight's cold start).
+contain the realism kernels at all (compiling them added 1.4-3.5 s of CPU to an ideal flight's cold start).
 """
 
 from __future__ import annotations
