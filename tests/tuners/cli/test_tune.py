@@ -329,7 +329,7 @@ def test_every_flight_is_logged_beside_the_result_once_even_across_a_resume(tmp_
             "--out", str(out), "--quiet", "--no-plot"]  # fmt: skip
     assert main(args) == 0
     log = tmp_path / "r.flights.csv"
-    df = pd.read_csv(log, float_precision="round_trip")  # one line to load it, every float exactly
+    df = pd.read_csv(log)  # one line to load it (every float exactly from pandas 3.1, whose default parser round-trips)
     assert len(df) == 30 and list(df["evaluation"]) == list(range(30))
     assert {"fitness", "generation", "wall_time", "rmse", "crashed", "n_Qz1", "Qz1", "U4B"} <= set(df.columns)
     doc = json.loads(out.read_text())
