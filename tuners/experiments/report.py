@@ -57,6 +57,16 @@ DIFFERENCES = [
 ]
 
 
+#: Where the reproduction's conclusions are tested against the settings the paper leaves open (issue 13).
+STUDY_POINTER = (
+    "Whether these conclusions survive the settings the paper leaves open (start state, sampling, ranges, tilt "
+    "limit, swarm start, budgets, feed-forward, control period, the closest-to-the-paper combination): "
+    "[results/study_free_settings/study.md](../study_free_settings/study.md). Its verdict: GA's lead survives every "
+    "variant (COOP-PSO's mean is never significantly below GA's on a tuned table); COOP-PSO's robustness advantage of "
+    "Table 5 appears only when flights start on the reference."
+)
+
+
 def _load(root: Path) -> tuple[list[dict[str, Any]], dict[str, Any], dict[str, Any]]:
     runs = [json.loads(p.read_text()) for p in sorted((root / "runs").glob("*.json"))]
     refs = json.loads((root / "references.json").read_text()) if (root / "references.json").exists() else {}
@@ -360,6 +370,8 @@ def write_report(directory: str | Path) -> Path:
         "## What held and what did not",
         "",
         *[f"- {c}" for c in concl],
+        "",
+        STUDY_POINTER,
         "",
         "## Tables",
         "",
