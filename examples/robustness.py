@@ -50,8 +50,10 @@ def adopt(study: Any, out: Path, source: Path) -> int:
 
 
 def cvar(values: np.ndarray, alpha: float = ALPHA) -> float:  # type: ignore[type-arg]
-    k = max(1, int(np.ceil(alpha * len(values))))
-    return float(np.sort(values)[-k:].mean())
+    """The mean of the worst ``alpha`` of ``values``: FlightObjective's ``cvar:ALPHA`` aggregate."""
+    from tuners.objective import parse_aggregate
+
+    return float(parse_aggregate(f"cvar:{alpha:g}")(np.asarray(values, dtype=np.float64)[None, :])[0])
 
 
 def scenario_rows(study: Any, out: Path) -> list[dict[str, Any]]:

@@ -56,7 +56,6 @@ from quadmpc_env.config import FlightConfig
 from quadmpc_env.errors import InvalidConfig, QuadMPCError, unknown_name
 from tuners.errors import AllFlightsFailed
 from tuners.experiments.protocol import (
-    SCENARIO_KEYS,
     RunSpec,
     code_revision,
     init_worker,
@@ -214,20 +213,9 @@ def _variant(name: str, settings: dict[str, Any], overrides: dict[str, Any]) -> 
     if not isinstance(paper_tables, bool):
         raise InvalidSpec(f"{where} paper_tables={paper_tables!r}: expected true or false")
     scenario, evaluate = settings.get("scenario", {}), settings.get("evaluate", {})
-    if not isinstance(scenario, dict) or not set(scenario) <= SCENARIO_KEYS:
-        raise InvalidSpec(
-            f"{where} scenario={scenario!r}: expected a table with some of {sorted(SCENARIO_KEYS)} "
-            '(e.g. { scenarios = ["realistic"], scenario_seeds = 4 })'
-        )
-    if (
-        not isinstance(evaluate, dict)
-        or not set(evaluate) <= {"scenarios", "seeds"}
-        or (evaluate and "scenarios" not in evaluate)
-    ):
-        raise InvalidSpec(
-            f"{where} evaluate={evaluate!r}: expected a table {{ scenarios = [names], seeds = count }} "
-            "(the best vector flown at held-out scenario seeds)"
-        )
+    for key, value in (("scenario", scenario), ("evaluate", evaluate)):
+        if not isinstance(value, dict):  # its keys are checked by RunSpec, through _check_variant
+            raise InvalidSpec(f'{where} {key}={value!r}: expected a table (e.g. {{ scenarios = ["realistic"] }})')
     return Variant(
         name=name, tuners=tuners, trajectories=trajectories, seeds=seeds, budget=int(budget), flight=flight,
         options={k: dict(v) for k, v in options.items()}, bounds=dict(bounds), transfer=transfer,
