@@ -67,7 +67,7 @@ def scenario_rows(study: Any, out: Path) -> list[dict[str, Any]]:
             if not is_finished(spec, out):
                 continue
             r = run_one(spec, out)
-            for name in spec.evaluate.get("scenarios", []):
+            for name in spec.evaluated:
                 e = r["evaluation"][spec.evaluation_label(name)]
                 p = pooled.setdefault((spec.trajectory, spec.tuner, name), {"fitness": [], "roll_tv": [], "runs": []})
                 p["fitness"] += e["fitness"]
@@ -110,7 +110,7 @@ def default_rows(study: Any) -> list[dict[str, Any]]:
     rows = []
     for traj in base.trajectories:
         spec = RunSpec("fixed", traj, 0, 1, flight=dict(base.flight), evaluate=dict(base.evaluate))
-        for e in held_out_evaluation(spec, encode(DEFAULT_PARAMS), spec.evaluate["scenarios"]).values():
+        for e in held_out_evaluation(spec, encode(DEFAULT_PARAMS), spec.evaluated).values():
             f = np.asarray(e["fitness"], dtype=np.float64)
             rows.append({
                 "variant": "default", "trajectory": traj, "tuner": "default", "scenario": e["scenario"], "runs": 1,

@@ -57,6 +57,13 @@ HELD_OUT_SEED0 = 1000
 SCENARIO_KEYS = frozenset({"scenarios", "scenario_seeds", "aggregate", "objective"})
 
 
+def evaluated_scenarios(evaluate: dict[str, Any]) -> list[str]:
+    """The scenario names of a held-out evaluation table ``{"scenarios": ..., "seeds": ...}`` (a name alone or a
+    list; none without the table)."""
+    names = evaluate.get("scenarios", [])
+    return [names] if isinstance(names, str) else list(names)
+
+
 @dataclass(frozen=True)
 class RunSpec:
     """One tuning run: which tuner, where, with which seed and budget, and extra flight settings."""
@@ -94,6 +101,11 @@ class RunSpec:
         if trajectory is not None:  # a transfer flight: the ideal conditions on another trajectory
             return FlightObjective(trajectory, parallel=False, space=self.space, **self.flight)
         return FlightObjective(self.trajectory, parallel=False, space=self.space, **self.flight, **self.scenario)
+
+    @property
+    def evaluated(self) -> list[str]:
+        """The scenarios of the held-out evaluation (:attr:`evaluate`), as a list."""
+        return evaluated_scenarios(self.evaluate)
 
     def held_out_seeds(self) -> list[int]:
         """The scenario seeds of :attr:`evaluate` (a count k: ``HELD_OUT_SEED0 .. HELD_OUT_SEED0 + k - 1``)."""
@@ -238,9 +250,7 @@ def run_one(spec: RunSpec, directory: str | os.PathLike[str]) -> dict[str, Any]:
         if not ok:
             raise InvalidState(f"{os.fspath(out)!r} does not hold the run {spec.key} (edited or corrupted?)")
         missing = [name for name in spec.transfer if name not in result.get("transfer", {})]
-        unevaluated = [
-            n for n in _evaluation_names(spec) if spec.evaluation_label(n) not in result.get("evaluation", {})
-        ]
+        unevaluated = [n for n in spec.evaluated if spec.evaluation_label(n) not in result.get("evaluation", {})]
         if missing or unevaluated:
             vector = np.asarray(result["best_vector"], dtype=np.float64)
             result.setdefault("transfer", {}).update(_transfer(spec, vector, missing))
@@ -257,7 +267,7 @@ def run_one(spec: RunSpec, directory: str | os.PathLike[str]) -> dict[str, Any]:
     result = res.to_dict()
     result["transfer"] = _transfer(spec, res.best_vector, spec.transfer)
     if spec.evaluate:
-        result["evaluation"] = held_out_evaluation(spec, res.best_vector, _evaluation_names(spec))
+        result["evaluation"] = held_out_evaluation(spec, res.best_vector, spec.evaluated)
     result["spec"] = {
         "tuner": spec.tuner, "trajectory": spec.trajectory, "seed": spec.seed, "budget": spec.budget,
         "options": options, "flight": spec.flight, "transfer": list(spec.transfer), "bounds": dict(spec.bounds),
@@ -273,11 +283,6 @@ def run_one(spec: RunSpec, directory: str | os.PathLike[str]) -> dict[str, Any]:
 
 def _transfer(spec: RunSpec, vector: FloatArray, names: Sequence[str]) -> dict[str, Any]:
     return {name: spec.objective(name).flight(vector).metrics for name in names}
-
-
-def _evaluation_names(spec: RunSpec) -> list[str]:
-    names = spec.evaluate.get("scenarios", [])
-    return [names] if isinstance(names, str) else list(names)
 
 
 #: The tail a held-out evaluation's CVaR averages (the worst 20 % of its scenario seeds).
@@ -399,6 +404,7 @@ __all__ = [
     "RunSpec",
     "budget_options",
     "code_revision",
+    "evaluated_scenarios",
     "failure_summary",
     "held_out_evaluation",
     "init_worker",

@@ -58,6 +58,7 @@ from tuners.errors import AllFlightsFailed
 from tuners.experiments.protocol import (
     RunSpec,
     code_revision,
+    evaluated_scenarios,
     init_worker,
     is_finished,
     portable_command,
@@ -132,8 +133,7 @@ class Variant:
     def tables(self) -> list[str]:
         """The tables the variant reports: each tuned-on trajectory, then each ``trajectory->transfer``, then each
         ``trajectory@scenario`` (the mean fitness of the best vector at the held-out scenario seeds)."""
-        evaluated = self.evaluate.get("scenarios", [])
-        evaluated = [evaluated] if isinstance(evaluated, str) else list(evaluated)
+        evaluated = evaluated_scenarios(self.evaluate)
         return [
             *self.trajectories,
             *(f"{tr}{TRANSFER_SEP}{x}" for tr in self.trajectories for x in self.transfer),
@@ -242,7 +242,7 @@ def _check_variant(v: Variant) -> None:
         for spec in v.specs()[:1]:  # scenario names, seeds and aggregate; the held-out seeds
             spec.objective()
             spec.held_out_seeds()
-            for name in spec.evaluate.get("scenarios", []):
+            for name in spec.evaluated:
                 get_scenario(name)
         for t in v.tuners:
             make_tuner(t, seed=0, budget=v.budget, **v.options.get(t, {}))
