@@ -15,9 +15,14 @@ no tolerance to tune (contrast OSQP, whose answer depends on ``eps_abs``/``eps_r
 the objective decrease and the method end in finitely many steps; a guard of ``10 n + 10`` iterations returns
 ``-1`` (the caller counts it as a fallback and uses the feasible iterate).
 
-The factorization is a kernel of its own (:func:`cholesky`) so that QPs with one Hessian share it: the x and y
-problems of the planar MPC call :func:`solve_box_qp_factored` with one factor, and when the unconstrained
+The factorization is a step of its own (:func:`cholesky`) so that QPs with one Hessian share it: the x and y
+problems of the planar MPC call :func:`solve_box_qp_pair` with one factor, and when the unconstrained
 minimizer lies inside the box (the usual case) a solve costs two triangular solves.
+
+What every QP of a control period runs (the triangular solves, the clipping into the box) is inlined into the
+two solvers the flight kernel calls (:func:`solve_box_qp_factored`, :func:`solve_box_qp_pair`); the active-set
+iterations (:func:`active_set`, needed only when a bound is hit) are a function of their own, called only then.
+The arithmetic is the same either way (no ``fastmath``), so the split changes no bit.
 """
 
 from __future__ import annotations
@@ -171,7 +176,7 @@ def solve_box_qp_pair(
     return s1, s2
 
 
-@kernel
+@inline_kernel
 def solve_box_qp_from(
     H: FloatArray,
     y0: FloatArray,
@@ -188,6 +193,48 @@ def solve_box_qp_from(
     Returns the number of linear solves (counting the one that gave ``y0``), or -1 (see
     :func:`solve_box_qp_factored`). ``y0`` may be a row of ``work``.
     """
+    if clip_to_box(y0, lb, ub, x, iwork):
+        return 1
+    return active_set(H, f, lb, ub, x, work, mwork, iwork)
+
+
+@inline_kernel
+def clip_to_box(y0: FloatArray, lb: FloatArray, ub: FloatArray, x: FloatArray, iwork: IntArray) -> bool:
+    """``x = clip(y0, lb, ub)``, the bound each entry is at in ``iwork[:n]`` (0 free, -1 lower, +1 upper); True
+    when nothing was clipped (``y0`` is the QP's solution)."""
+    inside = True
+    for i in range(x.shape[0]):
+        v = y0[i]
+        if v < lb[i]:
+            x[i] = lb[i]
+            iwork[i] = -1
+            inside = False
+        elif v > ub[i]:
+            x[i] = ub[i]
+            iwork[i] = 1
+            inside = False
+        else:
+            x[i] = v
+            iwork[i] = 0
+    return inside
+
+
+@kernel
+def active_set(
+    H: FloatArray,
+    f: FloatArray,
+    lb: FloatArray,
+    ub: FloatArray,
+    x: FloatArray,
+    work: FloatArray,
+    mwork: FloatArray,
+    iwork: IntArray,
+) -> int:
+    """The active-set iterations from the clipped point ``x`` and its bounds ``iwork[:n]`` (:func:`clip_to_box`);
+    returns the number of linear solves (counting the unconstrained one), or -1.
+
+    A kernel of its own, called only when a bound is hit (the clipping before it is inlined into the callers).
+    """
     n = f.shape[0]
     A = mwork[0]  # free block of H
     Lf = mwork[1]  # its factor
@@ -196,22 +243,6 @@ def solve_box_qp_from(
     g = work[2]
     state = iwork[0:n]  # 0 free, -1 at lower bound, +1 at upper bound
     free = iwork[n : 2 * n]
-    inside = True
-    for i in range(n):
-        v = y0[i]
-        if v < lb[i]:
-            x[i] = lb[i]
-            state[i] = -1
-            inside = False
-        elif v > ub[i]:
-            x[i] = ub[i]
-            state[i] = 1
-            inside = False
-        else:
-            x[i] = v
-            state[i] = 0
-    if inside:
-        return 1
     solves = 1
     for _ in range(10 * n + 10):
         nf = 0 * n  # not the literal 0: numba would also compile cholesky for a constant nf
@@ -336,9 +367,11 @@ def box_qp(H: FloatArray, f: FloatArray, lb: FloatArray, ub: FloatArray) -> tupl
 
 __all__ = [
     "QP_ROWS",
+    "active_set",
     "box_qp",
     "cholesky",
     "cholesky_solve",
+    "clip_to_box",
     "solve_box_qp",
     "solve_box_qp_factored",
     "solve_box_qp_from",

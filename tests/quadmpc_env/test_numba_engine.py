@@ -6,6 +6,7 @@ import importlib
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -106,10 +107,20 @@ def test_a_first_call_that_compiles_says_so_once_on_stderr(
     def double(a: np.ndarray) -> None:
         a[0] = 2.0 * a[0]
 
-    monkeypatch.setattr(_jit, "COMPILE_NOTICE_AFTER", 0.0)
+    # A first call that takes longer than the notice's delay (a compile, or here a slow dispatch: the kernel may
+    # already be in the disk cache, and a cache load can beat even a zero-second timer) is announced once.
+    monkeypatch.setattr(_jit, "COMPILE_NOTICE_AFTER", 0.05)
     k = _jit.announced_entry_kernel("a test kernel")(double)
+    compiled = k.dispatcher
+
+    def slow_first(a: np.ndarray) -> None:
+        time.sleep(0.5)
+        compiled(a)
+
+    monkeypatch.setattr(k, "dispatcher", slow_first)
     a = np.ones(1)
     k(a)
+    monkeypatch.setattr(k, "dispatcher", compiled)
     k(a)
     assert a[0] == 4.0
     err = capfd.readouterr().err
