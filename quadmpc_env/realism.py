@@ -44,6 +44,7 @@ import numpy as np
 
 from quadmpc_env._jit import inline_kernel, kernel
 from quadmpc_env._layout import check_layout
+from quadmpc_env._scalar import clip
 from quadmpc_env._types import FloatArray
 from quadmpc_env.disturbances import realize
 from quadmpc_env.model import (
@@ -167,7 +168,7 @@ def hover_rotor_speed(mp: FloatArray, scn: FloatArray) -> float:
     scenario with rotors."""
     om = math.sqrt(mp[M_M] * mp[M_G] / (4.0 * mp[M_B]))
     if scn[X_ROTORS] != 0.0:
-        om = min(max(om, scn[X_ROTOR_MIN]), scn[X_ROTOR_MAX])
+        om = clip(om, scn[X_ROTOR_MIN], scn[X_ROTOR_MAX])
     return om
 
 
@@ -231,12 +232,13 @@ def scenario_plant_step(
     a2 = scn[X_LAG_MEAN2]
     c1 = c2 = c3 = c4 = 0.0
     if rotors:
-        # the controllers' mixer: eq. (7) inverted with the model's coefficients, then the rotor bounds
+        # the controllers' mixer: eq. (7) inverted with the model's coefficients, then the rotor bounds (clip: the
+        # semantics of min(max()) without numba's min/max overloads, which it calls as functions)
         c1, c2, c3, c4 = rotor_speed_tuple(u, ctrl)
-        c1 = min(max(c1, lo), hi)
-        c2 = min(max(c2, lo), hi)
-        c3 = min(max(c3, lo), hi)
-        c4 = min(max(c4, lo), hi)
+        c1 = clip(c1, lo, hi)
+        c2 = clip(c2, lo, hi)
+        c3 = clip(c3, lo, hi)
+        c4 = clip(c4, lo, hi)
         if scn[X_MOTOR_TAU] <= 0.0:  # ideal motors: the speeds are their commands at once
             x[12] = c1
             x[13] = c2
