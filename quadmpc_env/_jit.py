@@ -25,7 +25,8 @@ helpers and ``PID`` do this). An :func:`entry_kernel` is a kernel meant to be ca
 engine's flight kernel), compiled with its Python entry point and cached. An :func:`inline_kernel` (the small
 steps of a control period) is inlined into its compiled callers by numba itself, so it costs no compilation
 of its own. An :func:`announced_entry_kernel` (the flight kernels) says on stderr, once per process, when its
-first call has to compile instead of loading from the cache.
+first call has to compile instead of loading from the cache; while that first call runs, Python's cyclic garbage
+collector is paused (its passes over the compiler's short-lived objects were about 15 % of a cold compile).
 
 No ``fastmath``: results must be bit-identical across call sites, thread counts and both engines. Division
 follows IEEE (``error_model="numpy"``: x / 0 is inf or nan, not ``ZeroDivisionError``): every divisor of the
@@ -39,11 +40,13 @@ a second process loads instead of compiling.
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import gc
 import os
 import sys
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any, TypeVar, cast
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -148,10 +151,35 @@ else:
             timer.daemon = True
             timer.start()
             try:
-                return self.dispatcher(*args)
+                with _collector_paused():
+                    return self.dispatcher(*args)
             finally:
                 timer.cancel()
                 self._first = False
+
+    _gc_lock = threading.Lock()
+    _gc_pausers = [0, False]  # first calls in progress; whether the collector was enabled before the first
+
+    @contextlib.contextmanager
+    def _collector_paused() -> Iterator[None]:
+        """Python's cyclic garbage collector off while a first call compiles (or loads) the kernel.
+
+        numba's compiler creates hundreds of thousands of short-lived objects; the collector's repeated passes
+        over them were about 15 % of a cold compile's CPU (about 60 MB more at its peak without them). Nested and
+        concurrent first calls share one pause; the collector is switched back on only if it was on before.
+        """
+        with _gc_lock:
+            if _gc_pausers[0] == 0:
+                _gc_pausers[1] = gc.isenabled()
+                gc.disable()
+            _gc_pausers[0] += 1
+        try:
+            yield
+        finally:
+            with _gc_lock:
+                _gc_pausers[0] -= 1
+                if _gc_pausers[0] == 0 and _gc_pausers[1]:
+                    gc.enable()
 
     def announced_entry_kernel(what: str) -> Callable[[F], F]:
         def wrap(func: F) -> F:

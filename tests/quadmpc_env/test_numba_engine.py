@@ -151,3 +151,32 @@ def test_ideal_flights_neither_compile_nor_load_the_realism() -> None:
     kernel without the realism steps; the first flight in wind brings in the other one."""
     run = subprocess.run([sys.executable, "-c", _IDEAL_ONLY], capture_output=True, text=True, check=False)
     assert run.returncode == 0, run.stderr
+
+
+@pytest.mark.skipif(_jit.DISABLE_JIT, reason="nothing is compiled without the JIT")
+@pytest.mark.parametrize("enabled", [True, False])
+def test_a_first_call_pauses_the_garbage_collector_and_restores_it(enabled: bool) -> None:
+    import gc
+
+    def triple(a: np.ndarray) -> None:
+        a[0] = 3.0 * a[0]
+
+    k = _jit.announced_entry_kernel("a gc test kernel")(triple)
+    compiled = k.dispatcher
+    seen: list[bool] = []
+
+    def first(a: np.ndarray) -> None:
+        seen.append(gc.isenabled())
+        compiled(a)
+
+    k.dispatcher = first
+    was = gc.isenabled()
+    try:
+        (gc.enable if enabled else gc.disable)()
+        a = np.ones(1)
+        k(a)
+        assert seen == [False] and gc.isenabled() is enabled  # paused during the first call, then as before
+        k(a)
+        assert seen == [False, enabled] and a[0] == 9.0  # later calls run with the collector as the caller has it
+    finally:
+        (gc.enable if was else gc.disable)()
