@@ -193,7 +193,8 @@ class Trajectory:
 
         Raises:
             InvalidTrajectory: (a ``ValueError``) for fewer than 2 points, shapes other than (n,) and
-                (n, 3), non-finite values, or times that are not strictly increasing.
+                (n, 3), non-finite values, times that are not strictly increasing, or steps between times so
+                short that the spline overflows.
         """
         from scipy.interpolate import CubicSpline
 
@@ -224,7 +225,13 @@ class Trajectory:
             raise InvalidTrajectory("bc_type='not-a-knot' needs at least 4 waypoints")
         t0 = t[0]
         T = float(t[-1] - t0)
-        spline = CubicSpline(t - t0, p, bc_type=bc_type, axis=0)
+        try:
+            with np.errstate(over="raise", divide="raise", invalid="raise"):
+                spline = CubicSpline(t - t0, p, bc_type=bc_type, axis=0)
+        except FloatingPointError as e:  # steps so short (e.g. subnormal) that the slopes overflow
+            raise InvalidTrajectory(
+                f"times too close together for a finite spline (shortest step {float(steps.min())!r} s): {e}"
+            ) from None
         d1 = spline.derivative(1)
         d2 = spline.derivative(2)
         end = p[-1].copy()

@@ -88,6 +88,7 @@ def test_from_waypoints_is_c2_and_interpolates() -> None:
         ([0, 1, 2], [[0, 0, 0], [1, 1, 1]], "entries but points"),
         ([0], [[0, 0, 0]], "at least 2"),
         ([[0, 1]], [[0, 0, 0], [1, 1, 1]], "1-D"),
+        ([0, 2.225073858507203e-309], [[0, 0, 0], [0, 0, 1]], "too close"),  # schemathesis: a 500 from /v1/evaluate
     ],
 )
 def test_from_waypoints_rejects_bad_input(times: object, points: object, match: str) -> None:
