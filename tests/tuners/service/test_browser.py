@@ -5,6 +5,7 @@ download its flights; and the API docs page, which loads nothing from outside th
 from __future__ import annotations
 
 import shutil
+import time
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +44,11 @@ def test_submit_watch_and_plot_from_the_dashboard(server_factory: Any, tmp_path:
             errors: list[str] = []
             page.on("pageerror", lambda e: errors.append(str(e)))
             page.on("requestfailed", lambda r: errors.append(f"request failed: {r.url}"))
+            api_calls: list[float] = []  # when the page called the API (event streams aside)
+            page.on(
+                "request",
+                lambda r: api_calls.append(time.monotonic()) if "/v1/" in r.url and "/events" not in r.url else None,
+            )
             page.goto(srv.url + "/")
             page.fill("#token", TOKEN)
             page.click("#save-token")
@@ -55,6 +61,7 @@ def test_submit_watch_and_plot_from_the_dashboard(server_factory: Any, tmp_path:
             page.fill("#options", '{"swarm_size": 10}')
             page.select_option("#init", "default")  # a warm start from the hand-tuned parameters
             page.click("#submit")
+            t_submit = time.monotonic()
             row = page.locator("#jobs tbody tr").first
             row.wait_for()
             # live progress: the row shows running with flights done before the job ends (the job is sized to
@@ -65,6 +72,11 @@ def test_submit_watch_and_plot_from_the_dashboard(server_factory: Any, tmp_path:
                 timeout=60_000,
             )
             page.wait_for_selector("#jobs tbody tr[data-status='succeeded']", timeout=120_000)
+            # following a running job, the page stays far inside the owner's request budget (600 a minute by
+            # default; a page refreshing on every progress event spent it within a minute on a slow machine)
+            following = time.monotonic() - t_submit
+            calls = sum(1 for t in api_calls if t >= t_submit)
+            assert calls / following < 4.0, (calls, following)
             assert row.locator(".evals").inner_text() == "2000/2000"
             # the detail view: convergence per swarm (3 traces for COOP-PSO) and the 3-D path (2 traces)
             page.wait_for_selector("#detail-status.succeeded", timeout=30_000)
@@ -110,6 +122,11 @@ def test_the_api_docs_page_renders_from_the_server_alone(server_factory: Any) ->
             page.on("request", lambda r: requests.append(r.url))
             page.on("pageerror", lambda e: errors.append(str(e)))
             page.on("requestfailed", lambda r: errors.append(f"request failed: {r.url}"))
+            api_calls: list[float] = []  # when the page called the API (event streams aside)
+            page.on(
+                "request",
+                lambda r: api_calls.append(time.monotonic()) if "/v1/" in r.url and "/events" not in r.url else None,
+            )
             page.goto(srv.url + "/docs")
             page.wait_for_function(f"document.querySelectorAll('.opblock').length === {operations}", timeout=30_000)
             assert page.locator(".swagger-ui .info .title").inner_text().startswith("quadmpc tuning service")

@@ -3,9 +3,17 @@
 // is served by the app itself.
 "use strict";
 
-const state = { token: localStorage.getItem("quadmpc-token") || "", selected: null, stream: null, jobs: {}, lastPath: null };
+const state = {
+  token: localStorage.getItem("quadmpc-token") || "", selected: null, stream: null, jobs: {}, lastPath: null,
+  lastRefresh: 0, refreshTimer: null,
+};
 const $ = (id) => document.getElementById(id);
 const TERMINAL = new Set(["succeeded", "failed", "cancelled"]);
+// A followed job's detail view is refreshed at most once per PROGRESS_REFRESH_MS (then once more at the end of
+// the interval): a job sends up to five progress events a second and a refresh is two or three requests, which
+// would spend the owner's request budget (the server's rate limit: 600 a minute by default) within a minute
+// and leave the page, and every other client of that token, with 429s.
+const PROGRESS_REFRESH_MS = 1500;
 
 function headers(json) {
   const h = {};
@@ -212,14 +220,35 @@ async function follow(id) {
 
 async function onEvent(id, kind, data) {
   if (state.selected !== id) return;
-  if (kind === "progress" || TERMINAL.has(kind)) {
-    const job = await api(`/v1/jobs/${id}`);
-    showSummary(job);
-    if (kind !== "progress" || (data.history && data.history.length)) await drawConvergence(id);
-    if (TERMINAL.has(kind) || !state.lastPath || Date.now() - state.lastPath > 3000) {
-      if (job.best_vector) drawPath(id, job.evaluations);
-    }
+  if (TERMINAL.has(kind)) {
+    clearTimeout(state.refreshTimer);
+    state.refreshTimer = null;
+    await refreshDetail(id, true);
     refreshJobs();
+    return;
+  }
+  if (kind !== "progress") return;
+  const wait = state.lastRefresh + PROGRESS_REFRESH_MS - Date.now();
+  if (wait > 0) {
+    if (!state.refreshTimer) {
+      state.refreshTimer = setTimeout(() => {
+        state.refreshTimer = null;
+        if (state.selected === id) refreshDetail(id, false).catch(() => {});
+      }, wait);
+    }
+    return;
+  }
+  await refreshDetail(id, false);
+}
+
+async function refreshDetail(id, final) {
+  state.lastRefresh = Date.now();
+  const job = await api(`/v1/jobs/${id}`);
+  if (state.selected !== id) return;
+  showSummary(job);
+  await drawConvergence(id);
+  if (final || !state.lastPath || Date.now() - state.lastPath > 3000) {
+    if (job.best_vector) drawPath(id, job.evaluations);
   }
 }
 
