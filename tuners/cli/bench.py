@@ -127,7 +127,7 @@ def tune_overhead(
 
 
 def _committed_runs() -> dict[tuple[str, str, int], float]:
-    path = Path(__file__).resolve().parents[1] / "results" / "reproduction" / "runs.csv"
+    path = Path(__file__).resolve().parents[2] / "results" / "reproduction" / "runs.csv"
     if not path.exists():
         return {}
     with open(path, newline="") as fh:

@@ -7,6 +7,7 @@ import pytest
 
 import quadmpc_env as q
 from quadmpc_env.bench import find_reference
+from tuners.cli import bench as cli_bench
 from tuners.cli import main
 from tuners.cli.bench import format_report, targets
 
@@ -53,3 +54,12 @@ def test_bench_quick_reports_every_figure(tmp_path: Path, capsys: pytest.Capture
     checked = format_report(r, check=True)
     assert "targets (--check):" in checked and "not measured  protocol_20_runs_le_90min" in checked
     assert set(targets(r)) == set(r["targets"])
+
+
+def test_the_protocol_projection_compares_with_the_committed_reproduction() -> None:
+    # the projection's runs are checked against results/reproduction/runs.csv: that file must be found (it was
+    # looked for under tuners/ once, and "identical in 0 of 0" went unnoticed)
+    committed = cli_bench._committed_runs()
+    assert len(committed) == 120
+    assert all(v > 0 for v in committed.values())
+    assert {k[0] for k in committed} == {"coop-pso", "ga", "pso"}
