@@ -366,5 +366,15 @@ class ParameterSpace:
         """A normalized vector -> name -> physical value (what results report as ``best_params``)."""
         return self.decode(vector).to_dict()
 
+    def physical_rows(self, A: object) -> list[list[float | int]]:
+        """Rows of normalized vectors ``(m, n)`` (flown ones: finite, in [-1, 1]) -> their physical values in
+        ``names`` order, each exactly :meth:`physical`'s (integers as ``int``), decoded in one vectorized pass
+        (a per-flight log of thousands of rows would otherwise build and validate a parameter set per row)."""
+        V = self.decode_array(np.asarray(A, dtype=np.float64).reshape(-1, len(self.names)))
+        ints = getattr(self.params_cls, "INTEGERS", None)
+        as_int = [(n in ints) if ints is not None else bool(self.is_int[i]) for i, n in enumerate(self.names)]
+        cols = [[int(v) for v in V[:, i]] if as_int[i] else V[:, i].tolist() for i in range(len(self.names))]
+        return [list(r) for r in zip(*cols, strict=True)] if cols else [[] for _ in range(V.shape[0])]
+
 
 __all__ = ["SCALES", "Bound", "NamedParams", "ParameterSpace", "as_real_array"]

@@ -247,8 +247,10 @@ class EvaluationRows:
         names: tuple[str, ...] | None = None,
         metric_names: tuple[str, ...] = (),
         physical: Any = None,
+        physical_rows: Any = None,
     ) -> None:
         self.names = names if names is not None and len(names) == dim else tuple(f"x{i}" for i in range(dim))
+        self.physical_rows = physical_rows if physical is not None else None
         own = ("evaluation", "generation", "wall_time", "fitness", "error")
         self.metric_names = tuple(m for m in metric_names if m not in own)
         self.physical = physical
@@ -265,12 +267,16 @@ class EvaluationRows:
         errors = dict(evaluation.errors)
         metrics = evaluation.metrics if len(evaluation.metrics) == len(X) else [{}] * len(X)
         out = []
-        for i, x in enumerate(np.asarray(X, dtype=np.float64)):
+        A = np.asarray(X, dtype=np.float64)
+        batch = self.physical_rows(A) if self.physical_rows is not None and len(A) else None
+        for i, x in enumerate(A):
             m = metrics[i]
             row: list[Any] = [first + i, generation, float(wall_time), float(evaluation.fitness[i]), errors.get(i, "")]
             row += [m.get(k) for k in self.metric_names]
-            row += [float(v) for v in x]
-            if self.physical is not None:
+            row += x.tolist()
+            if batch is not None:
+                row += batch[i]
+            elif self.physical is not None:
                 p = self.physical(x)
                 row += [p[n] for n in self.names]
             out.append(row)
@@ -302,8 +308,9 @@ class EvaluationLog(EvaluationRows):
         names: tuple[str, ...] | None = None,
         metric_names: tuple[str, ...] = (),
         physical: Any = None,
+        physical_rows: Any = None,
     ) -> None:
-        super().__init__(dim, names=names, metric_names=metric_names, physical=physical)
+        super().__init__(dim, names=names, metric_names=metric_names, physical=physical, physical_rows=physical_rows)
         self.path = Path(path)
 
     def open(self, keep: int) -> None:

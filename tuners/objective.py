@@ -350,6 +350,10 @@ class FlightObjective:
         """The physical parameters of a normalized vector (what results report as ``best_params``)."""
         return self.space.physical(np.asarray(vector, dtype=np.float64))
 
+    def physical_rows(self, X: object) -> list[list[float | int]]:
+        """:meth:`physical` of every row of ``X`` (flown rows), as value lists in the space's name order."""
+        return self.space.physical_rows(X)
+
     def __call__(self, X: FloatArray) -> FloatArray:
         return self.evaluate(X).fitness
 

@@ -86,3 +86,16 @@ def test_fly_fly_batch_and_the_env_decode_with_the_given_space() -> None:
     assert np.all(venv.step(np.stack([a, a]))[1] == reward)
     with pytest.raises(InvalidParameters, match="did you mean"):
         gym.make("quadmpc_env:QuadMPCTune-v0", parameter_bounds={"Npx": (1, 2)})
+
+
+@pytest.mark.parametrize("space", [P.MPC_PID_SPACE, pc.CASCADE_SPACE], ids=["mpc-pid", "cascade"])
+def test_physical_rows_are_exactly_physical_of_each_row(space: ParameterSpace) -> None:
+    rng = np.random.default_rng(3)
+    d = len(space.names)
+    A = np.vstack([rng.uniform(-1, 1, (50, d)), np.ones(d), -np.ones(d)])
+    rows = space.physical_rows(A)
+    for a, row in zip(A, rows, strict=True):
+        expected = space.physical(a)
+        assert row == [expected[n] for n in space.names]
+        assert [type(v) for v in row] == [type(expected[n]) for n in space.names]  # integers stay int
+    assert space.physical_rows(np.empty((0, d))) == []

@@ -166,7 +166,13 @@ def flight_rows(objective: JobObjective) -> EvaluationRows:
     """The per-flight columns of a job on ``objective`` (its parameter names, metrics and physical values)."""
     fo = objective.flight_objective
     names = tuple(fo.space.names)
-    return EvaluationRows(len(names), names=names, metric_names=tuple(fo.metric_names), physical=fo.physical)
+    return EvaluationRows(
+        len(names),
+        names=names,
+        metric_names=tuple(fo.metric_names),
+        physical=fo.physical,
+        physical_rows=fo.physical_rows,
+    )
 
 
 def _json_value(v: Any) -> Any:
