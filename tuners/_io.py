@@ -292,6 +292,23 @@ class EvaluationRows:
                 *exact[1:], *("" if v is None else v for v in row[n + d :])]  # fmt: skip
 
 
+_CSV_SPECIAL = frozenset(',"\r\n')
+
+
+def _csv_field(v: Any) -> str:
+    """One value as ``csv.writer`` (the excel dialect) writes it: None empty, a float exactly, a text quoted (its
+    quotes doubled) when it holds a comma, a quote or a line break."""
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return float.__repr__(v)
+    if isinstance(v, str):
+        if _CSV_SPECIAL.isdisjoint(v):
+            return v
+        return '"' + v.replace('"', '""') + '"'
+    return str(v)
+
+
 class EvaluationLog(EvaluationRows):
     """Every evaluation of a run as one row of a CSV file beside its result (Parquet too, when pyarrow is there).
 
@@ -338,14 +355,40 @@ class EvaluationLog(EvaluationRows):
             err.errno = exc.errno
             raise err from None
 
+    def csv_text(self, first: int, X: Any, evaluation: Any, generation: int, wall_time: float) -> str:
+        """The CSV lines of :meth:`rows` (those of ``csv.writer`` given :meth:`csv_row`, byte for byte, a test
+        checks), built by joining formatted values: ``csv.writer`` inspects every one of a row's ~90 fields for
+        characters to quote, and that cost as much as a short flight. Floats are written exactly (``repr``), a
+        text field is quoted when it has to be."""
+        import numpy as np
+
+        errors = dict(evaluation.errors)
+        metrics = evaluation.metrics if len(evaluation.metrics) == len(X) else [{}] * len(X)
+        A = np.asarray(X, dtype=np.float64)
+        batch = self.physical_rows(A) if self.physical_rows is not None and len(A) else None
+        fitness = np.asarray(evaluation.fitness, dtype=np.float64).tolist()
+        head = f",{generation},{'' if wall_time is None else format(float(wall_time), '.6g')},"
+        names = self.metric_names
+        out = []
+        for i, x in enumerate(A.tolist()):
+            m = metrics[i]
+            parts = [f"{first + i}{head}{fitness[i]!r}", _csv_field(errors.get(i, ""))]
+            parts += [_csv_field(m.get(k)) for k in names]
+            parts.append(",".join(map(float.__repr__, x)))
+            if batch is not None:
+                parts += map(_csv_field, batch[i])
+            elif self.physical is not None:
+                p = self.physical(np.asarray(x))
+                parts += [_csv_field(p[n]) for n in self.names]
+            out.append(",".join(parts))
+        return "".join(line + "\r\n" for line in out)
+
     def append(self, first: int, X: Any, evaluation: Any, generation: int, wall_time: float) -> None:
         """Rows for the told rows ``X`` (``evaluation`` is their Evaluation), evaluations numbered from ``first``."""
-        import csv
-
-        lines = [self.csv_row(row) for row in self.rows(first, X, evaluation, generation, wall_time)]
+        text = self.csv_text(first, X, evaluation, generation, wall_time)
         try:
             with self.path.open("a", newline="", encoding="utf-8") as fh:
-                csv.writer(fh).writerows(lines)
+                fh.write(text)
         except OSError as exc:
             err = WriteFailed(f"cannot write {os.fspath(self.path)!r}: {exc.strerror or exc}")
             err.errno = exc.errno

@@ -121,3 +121,39 @@ def test_schema_validation_names_the_first_problem() -> None:
     ):
         with pytest.raises(InvalidState, match=message):
             validate(bad, schema)
+
+
+def test_flight_log_text_is_what_csv_writer_writes(tmp_path: Path) -> None:
+    """EvaluationLog joins its CSV lines itself (csv.writer cost as much as a short flight): byte for byte what
+    csv.writer writes of csv_row(rows()), on real flights and on awkward values (quotes, commas, line breaks,
+    None, bools, ints, negative zero, tiny and huge floats, an error message)."""
+    import csv
+    import io
+
+    import numpy as np
+
+    from quadmpc_env import FlightConfig
+    from tuners.objective import Evaluation, FlightObjective
+    from tuners.run import evaluation_log
+
+    obj = FlightObjective("spiral", FlightConfig(duration=1.0))
+    X = np.random.default_rng(3).uniform(-1, 1, (4, 28))
+    X[0, 0] = -0.0
+    ev = obj.evaluate(X)
+    odd = dict(ev.metrics[1], crash_reason='said "no", then\r\nstopped', scenario=None, crashed=True, steps=7)
+    odd["fitness"] = 1e-300
+    ev = Evaluation(fitness=np.array([ev.fitness[0], 1e300, -0.0, 5.0]), metrics=(ev.metrics[0], odd, {}, ev.metrics[3]),
+                    errors=((2, "ValueError: bad, very bad"),))  # fmt: skip
+    log = evaluation_log(tmp_path / "r.flights.csv", 28, obj)
+    for wall in (12.3456789, 0.0, 1234567.891):
+        buf = io.StringIO(newline="")
+        csv.writer(buf).writerows(log.csv_row(r) for r in log.rows(40, X, ev, 3, wall))  # type: ignore[arg-type]
+        assert log.csv_text(40, X, ev, 3, wall) == buf.getvalue()  # type: ignore[arg-type]
+    log.open(0)
+    log.append(40, X, ev, 3, 1.0)
+    import pandas as pd
+
+    back = pd.read_csv(log.path, keep_default_na=False)
+    assert list(back.columns) == log.columns and len(back) == 4
+    assert back.loc[1, "crash_reason"] == 'said "no", then\r\nstopped'
+    assert back.loc[2, "error"] == "ValueError: bad, very bad"
