@@ -146,9 +146,10 @@ def metrics_from_row(row: FloatArray, config: FlightConfig, scenario: Scenario |
     """Name -> value for one result row, plus ``crashed``, ``crash_reason``, the sampling period used, and the
     scenario flown: ``scenario`` (its name, ``nominal`` for None) and ``scenario_seed``."""
     values = row.tolist()  # Python floats, one conversion for the row
-    d: dict[str, Any] = {
-        name: int(v) if name in _INTEGER_RESULTS else v for name, v in zip(RESULT_NAMES, values, strict=False)
-    }
+    d: dict[str, Any] = dict(zip(RESULT_NAMES, values, strict=False))
+    for name in _INTEGER_RESULTS:
+        if name in d:
+            d[name] = int(d[name])
     status = d["status"]
     d["crashed"] = status != S_OK
     d["crash_reason"] = STATUS_REASONS.get(status, f"status {status}")

@@ -309,6 +309,25 @@ def _csv_field(v: Any) -> str:
     return str(v)
 
 
+def _columns_text(M: Any, values: list[list[Any]]) -> list[str]:
+    """Each row of ``values`` (``M``: the same as floats, ``(n, d)``) as comma-joined :func:`_csv_field` s; a
+    column whose value is the same bit for bit in every row (not just equal: -0.0 is written as such) is
+    formatted once."""
+    import numpy as np
+
+    bits = M.view(np.int64)
+    constant = (bits == bits[:1]).all(axis=0).tolist()
+    columns = []
+    for same, col in zip(constant, zip(*values, strict=True), strict=True):
+        if same:
+            columns.append([_csv_field(col[0])] * len(col))
+        elif type(col[0]) is float and all(type(v) is float for v in col):
+            columns.append(list(map(float.__repr__, col)))
+        else:
+            columns.append(list(map(_csv_field, col)))
+    return [",".join(r) for r in zip(*columns, strict=True)]
+
+
 class EvaluationLog(EvaluationRows):
     """Every evaluation of a run as one row of a CSV file beside its result (Parquet too, when pyarrow is there).
 
@@ -357,29 +376,33 @@ class EvaluationLog(EvaluationRows):
 
     def csv_text(self, first: int, X: Any, evaluation: Any, generation: int, wall_time: float) -> str:
         """The CSV lines of :meth:`rows` (those of ``csv.writer`` given :meth:`csv_row`, byte for byte, a test
-        checks), built by joining formatted values: ``csv.writer`` inspects every one of a row's ~90 fields for
-        characters to quote, and that cost as much as a short flight. Floats are written exactly (``repr``), a
-        text field is quoted when it has to be."""
+        checks), built by joining formatted values: ``csv.writer`` inspects every one of a row's ~80 fields for
+        characters to quote, and that cost as much as a short flight. Floats are written exactly (``repr``, about
+        0.4 us each, the bulk of the cost); a vector or physical column whose value is the same (bit for bit) in
+        every row of the batch, as half of every COOP-PSO batch is (the other swarm's best), is formatted once.
+        A text field is quoted when it has to be."""
         import numpy as np
 
         errors = dict(evaluation.errors)
         metrics = evaluation.metrics if len(evaluation.metrics) == len(X) else [{}] * len(X)
         A = np.asarray(X, dtype=np.float64)
-        batch = self.physical_rows(A) if self.physical_rows is not None and len(A) else None
+        n = len(A)
         fitness = np.asarray(evaluation.fitness, dtype=np.float64).tolist()
         head = f",{generation},{'' if wall_time is None else format(float(wall_time), '.6g')},"
         names = self.metric_names
+        blocks = [_columns_text(A, A.tolist())] if n else []
+        if n and self.physical_rows is not None:
+            batch = self.physical_rows(A)
+            blocks.append(_columns_text(np.array(batch, dtype=np.float64), batch))
+        elif n and self.physical is not None:
+            batch = [[p[k] for k in self.names] for p in map(self.physical, A)]
+            blocks.append(_columns_text(np.array(batch, dtype=np.float64), batch))
         out = []
-        for i, x in enumerate(A.tolist()):
+        for i in range(n):
             m = metrics[i]
             parts = [f"{first + i}{head}{fitness[i]!r}", _csv_field(errors.get(i, ""))]
             parts += [_csv_field(m.get(k)) for k in names]
-            parts.append(",".join(map(float.__repr__, x)))
-            if batch is not None:
-                parts += map(_csv_field, batch[i])
-            elif self.physical is not None:
-                p = self.physical(np.asarray(x))
-                parts += [_csv_field(p[n]) for n in self.names]
+            parts += [b[i] for b in blocks]
             out.append(",".join(parts))
         return "".join(line + "\r\n" for line in out)
 

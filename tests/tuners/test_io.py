@@ -126,7 +126,7 @@ def test_schema_validation_names_the_first_problem() -> None:
 def test_flight_log_text_is_what_csv_writer_writes(tmp_path: Path) -> None:
     """EvaluationLog joins its CSV lines itself (csv.writer cost as much as a short flight): byte for byte what
     csv.writer writes of csv_row(rows()), on real flights and on awkward values (quotes, commas, line breaks,
-    None, bools, ints, negative zero, tiny and huge floats, an error message)."""
+    None, bools, ints, negative zero, tiny and huge floats, an error message, columns constant over the batch)."""
     import csv
     import io
 
@@ -139,6 +139,9 @@ def test_flight_log_text_is_what_csv_writer_writes(tmp_path: Path) -> None:
     obj = FlightObjective("spiral", FlightConfig(duration=1.0))
     X = np.random.default_rng(3).uniform(-1, 1, (4, 28))
     X[0, 0] = -0.0
+    X[:, 5] = 0.25  # a column the same in every row (formatted once) ...
+    X[:, 6] = 0.0
+    X[1, 6] = -0.0  # ... and one equal in every row but not bit for bit
     ev = obj.evaluate(X)
     odd = dict(ev.metrics[1], crash_reason='said "no", then\r\nstopped', scenario=None, crashed=True, steps=7)
     odd["fitness"] = 1e-300

@@ -26,7 +26,9 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The ``quadmpc`` parser with every subcommand, or with ``only`` that one (what :func:`main` builds for a
+    named command: the others' parsers cost as much as a few hundred short flights to construct)."""
     from quadmpc_env import __version__
 
     parser = argparse.ArgumentParser(prog="quadmpc", description="MPC-PID quadrotor benchmark and tuner.")
@@ -34,6 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     done: set[str] = set()
     for name, (module, help_text) in SUBCOMMANDS.items():
+        if only is not None and name != only:
+            continue
         if name in sub.choices:  # registered with another command of the same module (serve and worker)
             continue
         try:
@@ -53,8 +57,9 @@ def _unavailable(name: str, exc: Exception) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(args_list[0] if args_list and args_list[0] in SUBCOMMANDS else None)
+    args = parser.parse_args(args_list)
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 2

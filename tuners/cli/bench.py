@@ -98,17 +98,20 @@ def tune_overhead(
     tune(make_tuner(tuner, seed=0), Recorder(), budget)
     argv = ["tune", "--tuner", tuner, "--trajectory", trajectory, "--budget", str(budget), "--seed", "0"]
     argv += ["--quiet", "--no-plot", "--overwrite"] + ([] if duration is None else ["--duration", str(duration)])
-    t_engine, t_tune = [], []
+    t_engine: list[float] = []
+    t_tune: list[float] = []
+    t_nolog: list[float] = []
     for _ in range(reps):
         t = time.perf_counter()
         for X in batches:
             fly_batch(X, trajectory, cfg)
         t_engine.append(time.perf_counter() - t)
-        with tempfile.TemporaryDirectory() as d:
-            t = time.perf_counter()
-            if main([*argv, "--out", str(Path(d) / "run.json")]) != 0:
-                raise RuntimeError("quadmpc tune failed inside the benchmark")
-            t_tune.append(time.perf_counter() - t)
+        for extra, times in (([], t_tune), (["--no-flight-log"], t_nolog)):
+            with tempfile.TemporaryDirectory() as d:
+                t = time.perf_counter()
+                if main([*argv, *extra, "--out", str(Path(d) / "run.json")]) != 0:
+                    raise RuntimeError("quadmpc tune failed inside the benchmark")
+                times.append(time.perf_counter() - t)
     flights = sum(len(X) for X in batches)
     return {
         "tuner": tuner,
@@ -120,6 +123,10 @@ def tune_overhead(
         "fly_batch_flights_per_s": flights / min(t_engine),
         "tune_flights_per_s": flights / min(t_tune),
         "overhead": min(t_tune) / min(t_engine) - 1.0,
+        # the same run without its per-flight log (--no-flight-log): the loop's own cost; the difference is the
+        # log's, mostly writing ~75 floats per flight exactly (repr, ~0.4 us each in CPython)
+        "overhead_without_flight_log": min(t_nolog) / min(t_engine) - 1.0,
+        "flight_log_us_per_flight": (min(t_tune) - min(t_nolog)) / flights * 1e6,
     }
 
 
@@ -284,6 +291,11 @@ def format_report(r: dict[str, Any], check: bool = False) -> str:
             f"~{x['batch_size']}: tune {x['tune_flights_per_s']:.0f} flights/s, fly_batch "
             f"{x['fly_batch_flights_per_s']:.0f} flights/s, overhead {100 * x['overhead']:+.1f} %"
         )
+        if "overhead_without_flight_log" in x:
+            lines.append(
+                f"    without the per-flight log (--no-flight-log) {100 * x['overhead_without_flight_log']:+.1f} %; "
+                f"the log costs {x['flight_log_us_per_flight']:.0f} us per flight"
+            )
     p = r.get("protocol")
     if p is not None:
         lines += [

@@ -37,6 +37,7 @@ def test_bench_quick_reports_every_figure(tmp_path: Path, capsys: pytest.Capture
     assert {"then_fly_batch_s", "then_env_step_s", "then_vector_env_step_s"} <= set(s["cold"])
     t = r["tune"][0]
     assert t["flights"] == 300 and t["tune_flights_per_s"] > 0 and t["fly_batch_flights_per_s"] > 0
+    assert t["overhead_without_flight_log"] > -1.0 and "without the per-flight log (--no-flight-log)" in text
     if find_reference() is not None:  # the yardstick lives outside the project (shared/perfref)
         x = r["reference"][0]
         assert (
