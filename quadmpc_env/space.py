@@ -366,13 +366,18 @@ class ParameterSpace:
         """A normalized vector -> name -> physical value (what results report as ``best_params``)."""
         return self.decode(vector).to_dict()
 
+    def physical_array(self, A: object) -> tuple[FloatArray, list[bool]]:
+        """Rows of normalized vectors ``(m, n)`` -> ``(V, as_int)``: their physical values ``(m, n)`` float64 (what
+        :meth:`physical_rows` lists) and, per name, whether :meth:`physical` gives it as an ``int``."""
+        V = self.decode_array(np.asarray(A, dtype=np.float64).reshape(-1, len(self.names)))
+        ints = getattr(self.params_cls, "INTEGERS", None)
+        return V, [(n in ints) if ints is not None else bool(self.is_int[i]) for i, n in enumerate(self.names)]
+
     def physical_rows(self, A: object) -> list[list[float | int]]:
         """Rows of normalized vectors ``(m, n)`` (flown ones: finite, in [-1, 1]) -> their physical values in
         ``names`` order, each exactly :meth:`physical`'s (integers as ``int``), decoded in one vectorized pass
         (a per-flight log of thousands of rows would otherwise build and validate a parameter set per row)."""
-        V = self.decode_array(np.asarray(A, dtype=np.float64).reshape(-1, len(self.names)))
-        ints = getattr(self.params_cls, "INTEGERS", None)
-        as_int = [(n in ints) if ints is not None else bool(self.is_int[i]) for i, n in enumerate(self.names)]
+        V, as_int = self.physical_array(A)
         cols = [[int(v) for v in V[:, i]] if as_int[i] else V[:, i].tolist() for i in range(len(self.names))]
         return [list(r) for r in zip(*cols, strict=True)] if cols else [[] for _ in range(V.shape[0])]
 

@@ -22,6 +22,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+import orjson
+
 from tuners.errors import InvalidState, RunLocked, WriteFailed
 
 #: Largest JSON document :func:`read_json` accepts (a 20,050-flight checkpoint is ~0.3 MB).
@@ -248,9 +250,11 @@ class EvaluationRows:
         metric_names: tuple[str, ...] = (),
         physical: Any = None,
         physical_rows: Any = None,
+        physical_array: Any = None,
     ) -> None:
         self.names = names if names is not None and len(names) == dim else tuple(f"x{i}" for i in range(dim))
         self.physical_rows = physical_rows if physical is not None else None
+        self.physical_array = physical_array if physical_rows is not None else None
         own = ("evaluation", "generation", "wall_time", "fitness", "error")
         self.metric_names = tuple(m for m in metric_names if m not in own)
         self.physical = physical
@@ -283,13 +287,113 @@ class EvaluationRows:
         return out
 
     def csv_row(self, row: Sequence[Any]) -> list[Any]:
-        """A row of :meth:`rows` as the CSV file has it: the wall time to 6 digits, fitness and vector exact
-        (``repr``), a missing value empty."""
+        """A row of :meth:`rows` as the CSV file has it: the wall time to 6 digits, every float exact (the shortest
+        text that reads back as the same double, :func:`float_text`), a missing value empty."""
         n, d = 5 + len(self.metric_names), len(self.names)
-        exact = ["" if v is None else repr(float(v)) for v in (row[3], *row[n : n + d])]
+        exact = ["" if v is None else float_text(float(v)) for v in (row[3], *row[n : n + d])]
         wall = "" if row[2] is None else f"{row[2]:.6g}"
-        return [row[0], row[1], wall, exact[0], row[4], *("" if v is None else v for v in row[5:n]),
-                *exact[1:], *("" if v is None else v for v in row[n + d :])]  # fmt: skip
+        return [row[0], row[1], wall, exact[0], row[4], *map(_text, row[5:n]), *exact[1:],
+                *map(_text, row[n + d :])]  # fmt: skip
+
+    def csv_text(self, first: int, X: Any, evaluation: Any, generation: int, wall_time: float) -> str:
+        """The CSV lines of :meth:`rows`: what ``csv.writer`` writes of their :meth:`csv_row` s, byte for byte (a
+        test checks), built column by column. Formatting ~75 floats per flight one by one (``repr``, ~0.4 us
+        each) and letting ``csv.writer`` inspect every field cost as much as a 2 s flight; a column of finite
+        floats is formatted in one call instead (:func:`float_texts`, ~0.02 us per float)."""
+        import numpy as np
+
+        A = np.ascontiguousarray(X, dtype=np.float64)
+        n = len(A)
+        if n == 0:
+            return ""
+        errors = dict(evaluation.errors)
+        metrics = evaluation.metrics if len(evaluation.metrics) == n else [{}] * n
+        wall = "" if wall_time is None else format(float(wall_time), ".6g")
+        columns: list[list[str]] = [
+            [str(first + i) for i in range(n)], [str(generation)] * n, [wall] * n,
+            _column_text(np.asarray(evaluation.fitness, dtype=np.float64).tolist()),
+            [_csv_field(errors.get(i, "")) for i in range(n)],
+            *map(_column_text, zip(*(list(map(m.get, self.metric_names)) for m in metrics), strict=True)),
+        ]  # fmt: skip
+        lines = [",".join(r) for r in zip(*columns, strict=True)]
+        blocks = [float_texts(A)]
+        if self.physical_array is not None:
+            blocks.append(_typed_texts(*self.physical_array(A)))
+        elif self.physical_rows is not None:
+            blocks.append(_rows_text(self.physical_rows(A)))
+        elif self.physical is not None:
+            blocks.append(_rows_text([[p[k] for k in self.names] for p in map(self.physical, A)]))
+        return "".join(",".join(r) + "\r\n" for r in zip(lines, *blocks, strict=True))
+
+
+def float_text(v: float) -> str:
+    """A float as the logs write it: the shortest decimal text that reads back as the same double (orjson's
+    formatting, e.g. ``0.1``, ``5.0``, ``-0.0``, ``1e+16``, ``0.00001``); ``inf``, ``-inf``, ``nan`` as Python
+    writes them."""
+    if math.isfinite(v):
+        return orjson.dumps(v).decode()
+    return repr(float(v))
+
+
+def float_texts(M: Any) -> list[str]:
+    """Each row of the float array ``M (n, d)`` as comma-joined :func:`float_text` s, in one call for finite
+    arrays."""
+    import numpy as np
+
+    M = np.ascontiguousarray(M, dtype=np.float64)
+    if M.shape[1] == 0:
+        return [""] * len(M)
+    if not np.isfinite(M).all():
+        return [",".join(map(float_text, r)) for r in M.tolist()]
+    text = orjson.dumps(M, option=orjson.OPT_SERIALIZE_NUMPY).decode()
+    return text[2:-2].split("],[")
+
+
+def _typed_texts(V: Any, as_int: Sequence[bool]) -> list[str]:
+    """Each row of ``V (n, d)`` as comma-joined text, the columns flagged ``as_int`` as integers, each run of
+    columns of one kind in one call."""
+    import numpy as np
+
+    pieces = []
+    j = 0
+    while j < len(as_int):
+        k = j
+        while k < len(as_int) and as_int[k] == as_int[j]:
+            k += 1
+        block = V[:, j:k]
+        if as_int[j]:
+            pieces.append(orjson.dumps(np.ascontiguousarray(block, dtype=np.int64), option=orjson.OPT_SERIALIZE_NUMPY)
+                          .decode()[2:-2].split("],["))  # fmt: skip
+        else:
+            pieces.append(float_texts(block))
+        j = k
+    if not pieces:
+        return [""] * len(V)
+    return [",".join(r) for r in zip(*pieces, strict=True)]
+
+
+def _column_text(values: Sequence[Any]) -> list[str]:
+    """:func:`_csv_field` of every value; a column of finite floats in one call."""
+    kinds = set(map(type, values))
+    if kinds == {float} and all(map(math.isfinite, values)):
+        return orjson.dumps(values).decode()[1:-1].split(",")
+    if kinds and kinds <= {int, bool}:
+        return list(map(str, values))
+    return list(map(_csv_field, values))
+
+
+def _rows_text(rows: Sequence[Sequence[Any]]) -> list[str]:
+    """Each row of a table of values (a column's values of one type) as comma-joined :func:`_csv_field` s."""
+    columns = [_column_text(c) for c in zip(*rows, strict=True)]
+    return [",".join(r) for r in zip(*columns, strict=True)]
+
+
+def _text(v: Any) -> Any:
+    """A value as :meth:`EvaluationRows.csv_row` hands it to ``csv.writer``: None empty, a float as
+    :func:`float_text`, anything else as is."""
+    if v is None:
+        return ""
+    return float_text(v) if isinstance(v, float) else v
 
 
 _CSV_SPECIAL = frozenset(',"\r\n')
@@ -301,31 +405,12 @@ def _csv_field(v: Any) -> str:
     if v is None:
         return ""
     if isinstance(v, float):
-        return float.__repr__(v)
+        return float_text(v)
     if isinstance(v, str):
         if _CSV_SPECIAL.isdisjoint(v):
             return v
         return '"' + v.replace('"', '""') + '"'
     return str(v)
-
-
-def _columns_text(M: Any, values: list[list[Any]]) -> list[str]:
-    """Each row of ``values`` (``M``: the same as floats, ``(n, d)``) as comma-joined :func:`_csv_field` s; a
-    column whose value is the same bit for bit in every row (not just equal: -0.0 is written as such) is
-    formatted once."""
-    import numpy as np
-
-    bits = M.view(np.int64)
-    constant = (bits == bits[:1]).all(axis=0).tolist()
-    columns = []
-    for same, col in zip(constant, zip(*values, strict=True), strict=True):
-        if same:
-            columns.append([_csv_field(col[0])] * len(col))
-        elif type(col[0]) is float and all(type(v) is float for v in col):
-            columns.append(list(map(float.__repr__, col)))
-        else:
-            columns.append(list(map(_csv_field, col)))
-    return [",".join(r) for r in zip(*columns, strict=True)]
 
 
 class EvaluationLog(EvaluationRows):
@@ -345,8 +430,12 @@ class EvaluationLog(EvaluationRows):
         metric_names: tuple[str, ...] = (),
         physical: Any = None,
         physical_rows: Any = None,
+        physical_array: Any = None,
     ) -> None:
-        super().__init__(dim, names=names, metric_names=metric_names, physical=physical, physical_rows=physical_rows)
+        super().__init__(
+            dim, names=names, metric_names=metric_names, physical=physical, physical_rows=physical_rows,
+            physical_array=physical_array,
+        )  # fmt: skip
         self.path = Path(path)
 
     def open(self, keep: int) -> None:
@@ -373,38 +462,6 @@ class EvaluationLog(EvaluationRows):
             err = WriteFailed(f"cannot write {os.fspath(self.path)!r}: {exc.strerror or exc}")
             err.errno = exc.errno
             raise err from None
-
-    def csv_text(self, first: int, X: Any, evaluation: Any, generation: int, wall_time: float) -> str:
-        """The CSV lines of :meth:`rows` (those of ``csv.writer`` given :meth:`csv_row`, byte for byte, a test
-        checks), built by joining formatted values: ``csv.writer`` inspects every one of a row's ~80 fields for
-        characters to quote, and that cost as much as a short flight. Floats are written exactly (``repr``, about
-        0.4 us each, the bulk of the cost); a vector or physical column whose value is the same (bit for bit) in
-        every row of the batch, as half of every COOP-PSO batch is (the other swarm's best), is formatted once.
-        A text field is quoted when it has to be."""
-        import numpy as np
-
-        errors = dict(evaluation.errors)
-        metrics = evaluation.metrics if len(evaluation.metrics) == len(X) else [{}] * len(X)
-        A = np.asarray(X, dtype=np.float64)
-        n = len(A)
-        fitness = np.asarray(evaluation.fitness, dtype=np.float64).tolist()
-        head = f",{generation},{'' if wall_time is None else format(float(wall_time), '.6g')},"
-        names = self.metric_names
-        blocks = [_columns_text(A, A.tolist())] if n else []
-        if n and self.physical_rows is not None:
-            batch = self.physical_rows(A)
-            blocks.append(_columns_text(np.array(batch, dtype=np.float64), batch))
-        elif n and self.physical is not None:
-            batch = [[p[k] for k in self.names] for p in map(self.physical, A)]
-            blocks.append(_columns_text(np.array(batch, dtype=np.float64), batch))
-        out = []
-        for i in range(n):
-            m = metrics[i]
-            parts = [f"{first + i}{head}{fitness[i]!r}", _csv_field(errors.get(i, ""))]
-            parts += [_csv_field(m.get(k)) for k in names]
-            parts += [b[i] for b in blocks]
-            out.append(",".join(parts))
-        return "".join(line + "\r\n" for line in out)
 
     def append(self, first: int, X: Any, evaluation: Any, generation: int, wall_time: float) -> None:
         """Rows for the told rows ``X`` (``evaluation`` is their Evaluation), evaluations numbered from ``first``."""

@@ -354,6 +354,10 @@ class FlightObjective:
         """:meth:`physical` of every row of ``X`` (flown rows), as value lists in the space's name order."""
         return self.space.physical_rows(X)
 
+    def physical_array(self, X: object) -> tuple[FloatArray, list[bool]]:
+        """:meth:`physical_rows` as one float64 array and, per name, whether the value is an integer."""
+        return self.space.physical_array(X)
+
     def __call__(self, X: FloatArray) -> FloatArray:
         return self.evaluate(X).fitness
 

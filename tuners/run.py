@@ -259,7 +259,8 @@ def run_batch(
     if log is not None:
         log.append(run.evaluations, Xe, ev, gen_before, wall_time)
     if best_fitness(tuner) < best_before and len(ev.metrics) == k:
-        run.best_metrics = copy.deepcopy(ev.metrics[int(np.argmin(ev.fitness))])
+        best = ev.metrics[int(np.argmin(ev.fitness))]  # scalars but for a few lists: copy only those deeply
+        run.best_metrics = {k: copy.deepcopy(v) if isinstance(v, (dict, list)) else v for k, v in best.items()}
     for row, msg in ev.errors:
         run.failure_count += 1
         if len(run.failures) < MAX_FAILURES_KEPT:
@@ -564,6 +565,7 @@ def evaluation_log(path: str | os.PathLike[str], dim: int, objective: Objective)
     space = getattr(objective, "space", None)
     physical = getattr(objective, "physical", None)
     rows = getattr(objective, "physical_rows", None)
+    array = getattr(objective, "physical_array", None)
     return EvaluationLog(
         path,
         dim,
@@ -571,6 +573,7 @@ def evaluation_log(path: str | os.PathLike[str], dim: int, objective: Objective)
         metric_names=tuple(getattr(objective, "metric_names", ())),
         physical=physical if callable(physical) else None,
         physical_rows=rows if callable(physical) and callable(rows) else None,
+        physical_array=array if callable(physical) and callable(rows) and callable(array) else None,
     )
 
 

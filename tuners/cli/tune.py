@@ -37,6 +37,14 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 CHECKPOINT_EVERY_S = 30.0
 
 
+class _TunerNames:
+    """The registered tuners' names, listed when ``--help`` is printed (reading the installed packages' entry
+    points costs as much as ~100 short flights, paid by every run if done when the parser is built)."""
+
+    def __str__(self) -> str:
+        return ", ".join(available())
+
+
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``tune`` on the ``quadmpc`` subparsers (see ``tuners/cli.py``)."""
     p: argparse.ArgumentParser = subparsers.add_parser(
@@ -46,9 +54,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "JSON, a convergence plot beside it, and a checkpoint (every --checkpoint-every seconds and when stopped).",
         epilog="example: quadmpc tune --tuner coop-pso --trajectory spiral --budget 2000 --seed 0 --out run.json",
     )
-    p.add_argument(
-        "--tuner", required=True, metavar="NAME", help=f"tuner name ({', '.join(available())}) or package.module:Class"
+    tuner = p.add_argument(
+        "--tuner", required=True, metavar="NAME", help="tuner name (%(tuners)s) or package.module:Class"
     )
+    tuner.tuners = _TunerNames()  # type: ignore[attr-defined]  # argparse fills %(tuners)s from the action
     p.add_argument("--trajectory", default="spiral", metavar="NAME", help="trajectory name (default: spiral)")
     p.add_argument("--budget", required=True, type=int, metavar="FLIGHTS", help="maximum number of flights")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="tuner seed (default: 0)")
