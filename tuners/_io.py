@@ -330,9 +330,8 @@ def float_text(v: float) -> str:
     """A float as the logs write it: the shortest decimal text that reads back as the same double (orjson's
     formatting, e.g. ``0.1``, ``5.0``, ``-0.0``, ``1e+16``, ``0.00001``); ``inf``, ``-inf``, ``nan`` as Python
     writes them."""
-    if math.isfinite(v):
-        return orjson.dumps(v).decode()
-    return repr(float(v))
+    v = float(v)  # a numpy float too
+    return orjson.dumps(v).decode() if math.isfinite(v) else repr(v)
 
 
 def float_texts(M: Any) -> list[str]:
