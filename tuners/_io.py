@@ -405,11 +405,10 @@ def _csv_field(v: Any) -> str:
         return ""
     if isinstance(v, float):
         return float_text(v)
-    if isinstance(v, str):
-        if _CSV_SPECIAL.isdisjoint(v):
-            return v
-        return '"' + v.replace('"', '""') + '"'
-    return str(v)
+    text = v if isinstance(v, str) else str(v)  # e.g. a list of a multi-scenario objective's per-scenario values
+    if _CSV_SPECIAL.isdisjoint(text):
+        return text
+    return '"' + text.replace('"', '""') + '"'
 
 
 class EvaluationLog(EvaluationRows):

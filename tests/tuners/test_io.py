@@ -148,6 +148,7 @@ def test_flight_log_text_is_what_csv_writer_writes(tmp_path: Path) -> None:
     odd["fitness"] = 1e-300
     odd["rmse"] = np.float64(0.1)  # a user objective's metrics may hold numpy scalars
     odd["max_error"] = math.inf
+    odd["scenario_seed"] = [1, 2]  # a list, written with its commas (quoted)
     ev = Evaluation(fitness=np.array([ev.fitness[0], 1e300, -0.0, 5.0]), metrics=(ev.metrics[0], odd, {}, ev.metrics[3]),
                     errors=((2, "ValueError: bad, very bad"),))  # fmt: skip
     log = evaluation_log(tmp_path / "r.flights.csv", 28, obj)
