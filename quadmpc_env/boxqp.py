@@ -250,7 +250,21 @@ def active_set(
             if state[i] == 0:
                 free[nf] = i
                 nf += 1
-        if nf > 0:
+        if nf == 1:
+            # one free variable (the usual face when a bound is hit): cholesky and cholesky_solve of its 1 x 1 block
+            # written out, the same operations without the call and the loops
+            i = free[0]
+            t = -f[i]
+            for j in range(n):
+                if state[j] != 0:
+                    t -= H[i, j] * x[j]
+            s = H[i, i]
+            if s <= 0.0:
+                return -1
+            ljj = math.sqrt(s)
+            y[0] = t / ljj / ljj
+            solves += 1
+        elif nf > 1:
             for a in range(nf):
                 i = free[a]
                 t = -f[i]
@@ -264,6 +278,7 @@ def active_set(
                 return -1
             cholesky_solve(Lf, rhs, nf, y)
             solves += 1
+        if nf > 0:
             # largest step alpha in (0, 1] from x_F towards y that stays in the box
             alpha = 1.0
             block = -1
