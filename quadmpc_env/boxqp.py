@@ -22,7 +22,10 @@ minimizer lies inside the box (the usual case) a solve costs two triangular solv
 What every QP of a control period runs (the triangular solves, the clipping into the box) is inlined into the
 two solvers the flight kernel calls (:func:`solve_box_qp_factored`, :func:`solve_box_qp_pair`); the active-set
 iterations (:func:`active_set`, needed only when a bound is hit) are a function of their own, called only then.
-The arithmetic is the same either way (no ``fastmath``), so the split changes no bit.
+The planar pair, whose QPs sit on a bound in most periods of a noisy flight, first runs the first iteration
+inline for the usual faces (:func:`face_step`: one free variable or none) and calls :func:`active_set` only when
+that iteration does not end the method. The arithmetic is the same either way (no ``fastmath``), so the split
+changes no bit.
 """
 
 from __future__ import annotations
@@ -165,15 +168,77 @@ def solve_box_qp_pair(
     """Two box QPs with one Hessian ``H`` and its factor ``L`` (the planar MPC's x and y problems).
 
     ``q1``, ``q2`` are (5, n), rows as :data:`QP_ROWS`. The two unconstrained minimizers come from one pass
-    (:func:`unconstrained_pair`); each QP then continues as :func:`solve_box_qp_from`. Returns both solve counts
+    (:func:`unconstrained_pair`); each QP then continues as :func:`solve_box_qp_from` does, with the first active-set
+    iteration inline for the usual faces (:func:`face_step`, the same arithmetic). Returns both solve counts
     (-1: see :func:`solve_box_qp_factored`); the results are those of two :func:`solve_box_qp_factored` calls.
     """
     if not factored:
         return _not_positive_definite(q1[_LB], q1[_UB], q1[_X]), _not_positive_definite(q2[_LB], q2[_UB], q2[_X])
-    unconstrained_pair(L, q1[_F], q2[_F], q1.shape[1], q1[_Y0], q2[_Y0])
-    s1 = solve_box_qp_from(H, q1[_Y0], q1[_F], q1[_LB], q1[_UB], q1[_X], work, mwork, iwork)
-    s2 = solve_box_qp_from(H, q2[_Y0], q2[_F], q2[_LB], q2[_UB], q2[_X], work, mwork, iwork)
+    n = q1.shape[1]
+    unconstrained_pair(L, q1[_F], q2[_F], n, q1[_Y0], q2[_Y0])
+    s1 = 1
+    s2 = 1
+    for j in range(2):  # one copy to compile, not two
+        q = q1 if j == 0 else q2
+        if clip_to_box(q[_Y0], q[_LB], q[_UB], q[_X], iwork):
+            continue
+        # a bound is hit: the active-set method's first iteration on the clipped face, written here for the usual
+        # faces (one free variable or none); the iterations continue in active_set when it does not end there
+        sj = face_step(H, q[_F], q[_LB], q[_UB], q[_X], iwork[:n], work[2])
+        if sj == 0:
+            clip_to_box(q[_Y0], q[_LB], q[_UB], q[_X], iwork)
+            sj = active_set(H, q[_F], q[_LB], q[_UB], q[_X], work, mwork, iwork)
+        if j == 0:
+            s1 = sj
+        else:
+            s2 = sj
     return s1, s2
+
+
+@inline_kernel
+def face_step(
+    H: FloatArray, f: FloatArray, lb: FloatArray, ub: FloatArray, x: FloatArray, face: IntArray, g: FloatArray
+) -> int:
+    """:func:`active_set`'s first iteration from the clipped point ``x`` on its face ``face`` (:func:`clip_to_box`)
+    when it has at most one free variable: the same operations, so the same result bit for bit when that iteration
+    ends the method (returns its solve count, 1 or 2); 0 when it does not (the free variable leaves the box, a
+    multiplier has the wrong sign, or more variables are free): ``x`` must then be clipped again."""
+    n = f.shape[0]
+    free = -1
+    nfree = 0
+    for i in range(n):
+        if face[i] == 0:
+            free = i
+            nfree += 1
+    if nfree > 1:
+        return 0
+    if free >= 0:
+        t = -f[free]
+        for j in range(n):
+            if face[j] != 0:
+                t -= H[free, j] * x[j]
+        s = H[free, free]
+        if s <= 0.0:
+            return 0
+        ljj = math.sqrt(s)
+        y = t / ljj / ljj
+        if y < lb[free] or y > ub[free]:
+            return 0
+        x[free] = y
+    gmax = 0.0
+    for i in range(n):
+        t = f[i]
+        for j in range(n):
+            t += H[i, j] * x[j]
+        g[i] = t
+        if abs(t) > gmax:
+            gmax = abs(t)
+    worst_val = -MULT_TOL * (1.0 + gmax)
+    for i in range(n):
+        lam = g[i] if face[i] == -1 else -g[i]  # the multiplier of a variable at its lower or upper bound
+        if face[i] != 0 and lam < worst_val:
+            return 0
+    return 1 if free < 0 else 2
 
 
 @inline_kernel
@@ -250,21 +315,7 @@ def active_set(
             if state[i] == 0:
                 free[nf] = i
                 nf += 1
-        if nf == 1:
-            # one free variable (the usual face when a bound is hit): cholesky and cholesky_solve of its 1 x 1 block
-            # written out, the same operations without the call and the loops
-            i = free[0]
-            t = -f[i]
-            for j in range(n):
-                if state[j] != 0:
-                    t -= H[i, j] * x[j]
-            s = H[i, i]
-            if s <= 0.0:
-                return -1
-            ljj = math.sqrt(s)
-            y[0] = t / ljj / ljj
-            solves += 1
-        elif nf > 1:
+        if nf > 0:
             for a in range(nf):
                 i = free[a]
                 t = -f[i]
@@ -278,7 +329,6 @@ def active_set(
                 return -1
             cholesky_solve(Lf, rhs, nf, y)
             solves += 1
-        if nf > 0:
             # largest step alpha in (0, 1] from x_F towards y that stays in the box
             alpha = 1.0
             block = -1
@@ -387,6 +437,7 @@ __all__ = [
     "cholesky",
     "cholesky_solve",
     "clip_to_box",
+    "face_step",
     "solve_box_qp",
     "solve_box_qp_factored",
     "solve_box_qp_from",
