@@ -186,7 +186,6 @@ def solve_box_qp_pair(
         # faces (one free variable or none); the iterations continue in active_set when it does not end there
         sj = face_step(H, q[_F], q[_LB], q[_UB], q[_X], iwork[:n], work[2])
         if sj == 0:
-            clip_to_box(q[_Y0], q[_LB], q[_UB], q[_X], iwork)
             sj = active_set(H, q[_F], q[_LB], q[_UB], q[_X], work, mwork, iwork)
         if j == 0:
             s1 = sj
@@ -202,7 +201,7 @@ def face_step(
     """:func:`active_set`'s first iteration from the clipped point ``x`` on its face ``face`` (:func:`clip_to_box`)
     when it has at most one free variable: the same operations, so the same result bit for bit when that iteration
     ends the method (returns its solve count, 1 or 2); 0 when it does not (the free variable leaves the box, a
-    multiplier has the wrong sign, or more variables are free): ``x`` must then be clipped again."""
+    multiplier has the wrong sign, or more variables are free), ``x`` then left as it was."""
     n = f.shape[0]
     free = -1
     nfree = 0
@@ -212,6 +211,7 @@ def face_step(
             nfree += 1
     if nfree > 1:
         return 0
+    clipped = 0.0
     if free >= 0:
         t = -f[free]
         for j in range(n):
@@ -224,6 +224,7 @@ def face_step(
         y = t / ljj / ljj
         if y < lb[free] or y > ub[free]:
             return 0
+        clipped = x[free]
         x[free] = y
     gmax = 0.0
     for i in range(n):
@@ -237,6 +238,8 @@ def face_step(
     for i in range(n):
         lam = g[i] if face[i] == -1 else -g[i]  # the multiplier of a variable at its lower or upper bound
         if face[i] != 0 and lam < worst_val:
+            if free >= 0:
+                x[free] = clipped
             return 0
     return 1 if free < 0 else 2
 
