@@ -35,6 +35,13 @@ division) are gone; a non-finite value, should one ever appear, ends the flight 
 ``cache=True`` writes the machine code next to the sources (``__pycache__``) or under ``NUMBA_CACHE_DIR``, so
 a second process loads instead of compiling.
 
+**Cache validity.** numba checks a cached kernel against its own source file only, while a flight kernel has
+every kernel it calls compiled into it: after an edit of ``boxqp.py`` the flight kernel of ``numba_engine.py``
+would load from the cache with the old solver in it, silently (an edited checkout, or an installed package
+patched in place). So every kernel of this package is cached under a stamp of the whole package's sources
+(:func:`package_stamp`, with numba's own stamp of the kernel's file): any change of a ``quadmpc_env`` source
+recompiles on the next use. A release's files do not change, so its cache stays valid.
+
 ``QUADMPC_DISABLE_JIT=1`` turns every kernel into plain Python (useful for debugging and coverage).
 """
 
@@ -43,10 +50,12 @@ from __future__ import annotations
 import contextlib
 import functools
 import gc
+import hashlib
 import os
 import sys
 import threading
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any, TypeVar, cast
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -71,6 +80,52 @@ def _announce(what: str) -> None:
 
 
 DISABLE_JIT = os.environ.get("QUADMPC_DISABLE_JIT", "") not in ("", "0")
+_PACKAGE = Path(__file__).resolve().parent
+
+
+@functools.cache
+def package_stamp() -> str:
+    """A digest of every source file of the package (names and contents): part of every cached kernel's stamp."""
+    digest = hashlib.sha256()
+    for path in sorted(_PACKAGE.rglob("*.py")):
+        digest.update(path.relative_to(_PACKAGE).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()
+
+
+def _stamp_package_caches() -> bool:
+    """Put the package's kernels under cache locators whose source stamp includes :func:`package_stamp` (module
+    docstring): subclasses of numba's locators for source files (a user cache directory, the source tree's
+    ``__pycache__``, the user-wide cache), tried first, for this package's files only. Returns whether numba's
+    locator list was found (a numba without it keeps its own file-only check)."""
+    from numba.core import caching
+
+    classes = getattr(getattr(caching, "CacheImpl", None), "_locator_classes", None)
+    mixin = getattr(caching, "_SourceFileBackedLocatorMixin", None)
+    if not isinstance(classes, list) or mixin is None:
+        return False
+    if any(getattr(c, "_quadmpc_stamped", False) for c in classes):
+        return True
+    root = str(_PACKAGE) + os.sep
+
+    def stamped(base: type) -> type:
+        class PackageStamped(base):  # type: ignore[valid-type, misc]
+            _quadmpc_stamped = True
+
+            def get_source_stamp(self) -> Any:
+                return (super().get_source_stamp(), package_stamp())
+
+            @classmethod
+            def from_function(cls, py_func: Any, py_file: str) -> Any:
+                if not os.path.abspath(py_file).startswith(root):
+                    return None
+                return super().from_function(py_func, py_file)
+
+        PackageStamped.__name__ = PackageStamped.__qualname__ = f"PackageStamped{base.__name__.lstrip('_')}"
+        return PackageStamped
+
+    classes[:0] = [stamped(c) for c in list(classes) if issubclass(c, mixin)]
+    return True
+
 
 if DISABLE_JIT:
 
@@ -90,6 +145,8 @@ else:
     import numba
     from numba.core import types
     from numba.extending import typeof_impl
+
+    _stamp_package_caches()
 
     # ``_nrt`` is numba's switch for its runtime (reference counting and allocation), see the module docstring.
     _OPTIONS: dict[str, Any] = {"cache": True, "nogil": True, "_nrt": False, "error_model": "numpy"}

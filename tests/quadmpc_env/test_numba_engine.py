@@ -180,3 +180,48 @@ def test_a_first_call_pauses_the_garbage_collector_and_restores_it(enabled: bool
         assert seen == [False, enabled] and a[0] == 9.0  # later calls run with the collector as the caller has it
     finally:
         (gc.enable if was else gc.disable)()
+
+
+_CACHE_PROBE = """
+import sys
+import numpy as np
+import quadmpc_env as q
+from quadmpc_env import bench
+s0 = np.zeros(12); s0[2] = 1.0
+s = np.zeros(12)
+bench._bench_rk4(3, s0, np.array([9.81, 0.0, 0.0, 0.0]), q.QuadrotorModel().as_array(), s, np.zeros((5, 12)))
+print(sum(bench._bench_rk4.stats.cache_hits.values()), sum(bench._bench_rk4.stats.cache_misses.values()), s[2])
+assert q.__file__.startswith(sys.argv[1]), q.__file__
+"""
+
+
+@pytest.mark.skipif(_jit.DISABLE_JIT, reason="needs the compiler")
+def test_an_edit_of_a_called_kernel_invalidates_the_cache_of_its_callers(tmp_path: Path) -> None:
+    """numba checks a cached kernel against its own file only; the package's kernels are cached under a stamp of
+    every source file of the package, so editing a callee (model.py's RK4, compiled into bench.py's kernel)
+    recompiles its caller instead of loading the old code (with numba's check alone the third run loads it)."""
+    import shutil
+
+    src = tmp_path / "src"
+    shutil.copytree(Path(q.__file__).parent, src / "quadmpc_env", ignore=shutil.ignore_patterns("__pycache__"))
+    env = {**__import__("os").environ, "PYTHONPATH": str(src), "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+
+    def run() -> tuple[int, int, str]:
+        out = subprocess.run(
+            [sys.executable, "-c", _CACHE_PROBE, str(src)],
+            env=env,
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            check=True,
+        )  # not from the checkout's root: `python -c` imports from the working directory first
+        hits, misses, z = out.stdout.split()
+        return int(hits), int(misses), z
+
+    first, again = run(), run()
+    assert first[:2] == (0, 1) and again[:2] == (1, 0)  # compiled, then loaded
+    model = src / "quadmpc_env" / "model.py"
+    model.write_text(model.read_text() + "\n# an edit\n")
+    assert run()[:2] == (0, 1)  # the caller recompiles after its callee's file changed
+    assert run()[:2] == (1, 0) and again[2] == first[2]
+    assert _jit.package_stamp() == _jit.package_stamp() and len(_jit.package_stamp()) == 64
