@@ -384,6 +384,9 @@ class FlightObjective:
     def _combine(self, flights: list[dict[str, Any]], n: int) -> tuple[FloatArray, FloatArray, list[dict[str, Any]]]:
         """Scores ``(n, m)`` (aggregated over scenarios), fitness ``(n,)`` and the rows' metrics."""
         S = self.flights_per_evaluation
+        if S == 1 and tuple(self.scores) == ("sed",):  # the paper's objective: each row's one fitness, as it is
+            fitness = np.array([float(f["fitness"]) for f in flights], dtype=np.float64)
+            return fitness[:, None].copy(), fitness, flights
         ns = self.n_samples
         V = np.array([[flight_score(sc, f, ns) for sc in self.scores] for f in flights], dtype=np.float64)
         V = V.reshape(n, S, len(self.scores))
