@@ -27,6 +27,7 @@ arms, thrust coefficient b = 54.2e-6 N s^2, so the hover rotor speed is sqrt(m g
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -104,6 +105,13 @@ def get(name: str | Scenario | dict[str, object] | None) -> Scenario:
         return Scenario.from_dict(dict(name))
     if not isinstance(name, str) or name not in _FACTORIES:
         raise unknown_name("scenario", str(name), NAMES)
+    return _named(name)
+
+
+@functools.cache
+def _named(name: str) -> Scenario:
+    """A named scenario, built once (frozen: every caller may share it; building ``realistic`` validates five
+    scenarios, about 0.1 ms, which a batch of short flights would pay on every call)."""
     return _FACTORIES[name]()
 
 
