@@ -81,6 +81,14 @@ def _announce(what: str) -> None:
 
 DISABLE_JIT = os.environ.get("QUADMPC_DISABLE_JIT", "") not in ("", "0")
 _PACKAGE = Path(__file__).resolve().parent
+#: The package directory as imported (a kernel's ``co_filename`` comes from the same ``sys.path`` entry, symlinks
+#: unresolved) and resolved: a file is the package's when it lies under either.
+_ROOTS = tuple({os.path.normcase(os.path.abspath(os.path.dirname(__file__))), os.path.normcase(str(_PACKAGE))})
+
+
+def _in_package(py_file: str) -> bool:
+    paths = {os.path.normcase(os.path.abspath(py_file)), os.path.normcase(os.path.realpath(py_file))}
+    return any(p.startswith(root + os.sep) for p in paths for root in _ROOTS)
 
 
 @functools.cache
@@ -88,7 +96,14 @@ def package_stamp() -> str:
     """A digest of every source file of the package (names and contents): part of every cached kernel's stamp."""
     digest = hashlib.sha256()
     for path in sorted(_PACKAGE.rglob("*.py")):
-        digest.update(path.relative_to(_PACKAGE).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+        rel = path.relative_to(_PACKAGE)
+        if any(part.startswith(".") for part in rel.parts):  # editor lock files (.#model.py), hidden checkouts
+            continue
+        try:
+            data = path.read_bytes()
+        except OSError as exc:  # a dangling symlink or an unreadable file: stamped by its error, never fatal
+            data = f"<{type(exc).__name__}>".encode()
+        digest.update(rel.as_posix().encode() + b"\0" + data + b"\0")
     return digest.hexdigest()
 
 
@@ -105,7 +120,6 @@ def _stamp_package_caches() -> bool:
         return False
     if any(getattr(c, "_quadmpc_stamped", False) for c in classes):
         return True
-    root = str(_PACKAGE) + os.sep
 
     def stamped(base: type) -> type:
         class PackageStamped(base):  # type: ignore[valid-type, misc]
@@ -116,7 +130,7 @@ def _stamp_package_caches() -> bool:
 
             @classmethod
             def from_function(cls, py_func: Any, py_file: str) -> Any:
-                if not os.path.abspath(py_file).startswith(root):
+                if not _in_package(py_file):
                     return None
                 return super().from_function(py_func, py_file)
 

@@ -378,7 +378,8 @@ class ParameterSpace:
         ``names`` order, each exactly :meth:`physical`'s (integers as ``int``), decoded in one vectorized pass
         (a per-flight log of thousands of rows would otherwise build and validate a parameter set per row)."""
         V, as_int = self.physical_array(A)
-        cols = [[int(v) for v in V[:, i]] if as_int[i] else V[:, i].tolist() for i in range(len(self.names))]
+        cols = [[int(v) if np.isfinite(v) else None for v in V[:, i]] if as_int[i] else V[:, i].tolist()
+                for i in range(len(self.names))]  # fmt: skip  # None: a row that cannot be flown (non-finite)
         return [list(r) for r in zip(*cols, strict=True)] if cols else [[] for _ in range(V.shape[0])]
 
 

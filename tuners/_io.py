@@ -316,8 +316,10 @@ class EvaluationRows:
             *map(_column_text, zip(*(list(map(m.get, self.metric_names)) for m in metrics), strict=True)),
         ]  # fmt: skip
         lines = [",".join(r) for r in zip(*columns, strict=True)]
-        blocks = [float_texts(A)]
-        if self.physical_array is not None:
+        blocks = [float_texts(A)] if A.shape[1] else []
+        if not self.names:
+            pass
+        elif self.physical_array is not None:
             blocks.append(_typed_texts(*self.physical_array(A)))
         elif self.physical_rows is not None:
             blocks.append(_rows_text(self.physical_rows(A)))
@@ -360,7 +362,9 @@ def _typed_texts(V: Any, as_int: Sequence[bool]) -> list[str]:
         while k < len(as_int) and as_int[k] == as_int[j]:
             k += 1
         block = V[:, j:k]
-        if as_int[j]:
+        if as_int[j] and not np.isfinite(block).all():  # a row that was not flown (e.g. NaN): its integer empty
+            pieces.append([",".join(str(int(v)) if math.isfinite(v) else "" for v in r) for r in block.tolist()])
+        elif as_int[j]:
             pieces.append(orjson.dumps(np.ascontiguousarray(block, dtype=np.int64), option=orjson.OPT_SERIALIZE_NUMPY)
                           .decode()[2:-2].split("],["))  # fmt: skip
         else:

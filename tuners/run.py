@@ -259,8 +259,9 @@ def run_batch(
     if log is not None:
         log.append(run.evaluations, Xe, ev, gen_before, wall_time)
     if best_fitness(tuner) < best_before and len(ev.metrics) == k:
-        best = ev.metrics[int(np.argmin(ev.fitness))]  # scalars but for a few lists: copy only those deeply
-        run.best_metrics = {k: copy.deepcopy(v) if isinstance(v, (dict, list)) else v for k, v in best.items()}
+        best = ev.metrics[int(np.argmin(ev.fitness))]  # mostly immutable scalars: copy deeply all but those
+        run.best_metrics = {k: v if isinstance(v, (str, int, float, type(None))) else copy.deepcopy(v)
+                            for k, v in best.items()}  # fmt: skip
     for row, msg in ev.errors:
         run.failure_count += 1
         if len(run.failures) < MAX_FAILURES_KEPT:

@@ -199,11 +199,15 @@ assert q.__file__.startswith(sys.argv[1]), q.__file__
 def test_an_edit_of_a_called_kernel_invalidates_the_cache_of_its_callers(tmp_path: Path) -> None:
     """numba checks a cached kernel against its own file only; the package's kernels are cached under a stamp of
     every source file of the package, so editing a callee (model.py's RK4, compiled into bench.py's kernel)
-    recompiles its caller instead of loading the old code (with numba's check alone the third run loads it)."""
+    recompiles its caller instead of loading the old code (with numba's check alone the third run loads it). Also
+    through a symlinked path and beside an editor's dangling lock file (which must not break the import)."""
     import shutil
 
+    real = tmp_path / "real"
+    shutil.copytree(Path(q.__file__).parent, real / "quadmpc_env", ignore=shutil.ignore_patterns("__pycache__"))
+    (real / "quadmpc_env" / ".#model.py").symlink_to("user@host.1234:1700000000")  # an editor's lock: dangling
     src = tmp_path / "src"
-    shutil.copytree(Path(q.__file__).parent, src / "quadmpc_env", ignore=shutil.ignore_patterns("__pycache__"))
+    src.symlink_to(real)  # imported through a symlinked path (numba sees the unresolved file names)
     env = {**__import__("os").environ, "PYTHONPATH": str(src), "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
 
     def run() -> tuple[int, int, str]:

@@ -152,10 +152,13 @@ def test_flight_log_text_is_what_csv_writer_writes(tmp_path: Path) -> None:
     ev = Evaluation(fitness=np.array([ev.fitness[0], 1e300, -0.0, 5.0]), metrics=(ev.metrics[0], odd, {}, ev.metrics[3]),
                     errors=((2, "ValueError: bad, very bad"),))  # fmt: skip
     log = evaluation_log(tmp_path / "r.flights.csv", 28, obj)
-    for wall in (12.3456789, 0.0, 1234567.891):
+    Xn = X.copy()
+    Xn[3] = np.nan  # a row that could not be flown (its integer parameters empty, no cast warning)
+    for X_, wall in ((X, 12.3456789), (X, 0.0), (Xn, 1234567.891)):
         buf = io.StringIO(newline="")
-        csv.writer(buf).writerows(log.csv_row(r) for r in log.rows(40, X, ev, 3, wall))  # type: ignore[arg-type]
-        assert log.csv_text(40, X, ev, 3, wall) == buf.getvalue()  # type: ignore[arg-type]
+        csv.writer(buf).writerows(log.csv_row(r) for r in log.rows(40, X_, ev, 3, wall))  # type: ignore[arg-type]
+        assert log.csv_text(40, X_, ev, 3, wall) == buf.getvalue()  # type: ignore[arg-type]
+    assert ",nan," in buf.getvalue().splitlines()[-1] and ",-9223372036854775808," not in buf.getvalue()
     log.open(0)
     log.append(40, X, ev, 3, 1.0)
     import pandas as pd
@@ -164,3 +167,23 @@ def test_flight_log_text_is_what_csv_writer_writes(tmp_path: Path) -> None:
     assert list(back.columns) == log.columns and len(back) == 4
     assert back.loc[1, "crash_reason"] == 'said "no", then\r\nstopped'
     assert back.loc[2, "error"] == "ValueError: bad, very bad"
+
+
+def test_flight_log_of_a_vector_without_entries_matches_csv_writer() -> None:
+    import csv
+    import io
+
+    import numpy as np
+
+    from tuners._io import EvaluationRows
+    from tuners.objective import Evaluation
+
+    rows = EvaluationRows(0, metric_names=("rmse",))
+    ev = Evaluation(fitness=np.array([1.0, 2.5]), metrics=({"rmse": 0.5}, {"rmse": None}))
+    X = np.zeros((2, 0))
+    buf = io.StringIO(newline="")
+    csv.writer(buf).writerows(rows.csv_row(r) for r in rows.rows(0, X, ev, 1, 0.5))
+    from tuners._io import EvaluationLog
+
+    log = EvaluationLog("unused.csv", 0, metric_names=("rmse",))
+    assert log.csv_text(0, X, ev, 1, 0.5) == buf.getvalue() == "0,1,0.5,1.0,,0.5\r\n1,1,0.5,2.5,,\r\n"

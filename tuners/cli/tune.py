@@ -45,6 +45,18 @@ class _TunerNames:
         return ", ".join(available())
 
 
+class _TunerOption(argparse.Action):
+    """``--tuner``: stores its value; carries the lazy tuner list for ``%(tuners)s`` from construction on (Python
+    3.14's ``add_argument`` expands the help string at once and refuses one naming a missing attribute)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.tuners = _TunerNames()
+
+    def __call__(self, parser: Any, namespace: Any, values: Any, option_string: str | None = None) -> None:
+        setattr(namespace, self.dest, values)
+
+
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``tune`` on the ``quadmpc`` subparsers (see ``tuners/cli.py``)."""
     p: argparse.ArgumentParser = subparsers.add_parser(
@@ -54,10 +66,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "JSON, a convergence plot beside it, and a checkpoint (every --checkpoint-every seconds and when stopped).",
         epilog="example: quadmpc tune --tuner coop-pso --trajectory spiral --budget 2000 --seed 0 --out run.json",
     )
-    tuner = p.add_argument(
-        "--tuner", required=True, metavar="NAME", help="tuner name (%(tuners)s) or package.module:Class"
-    )
-    tuner.tuners = _TunerNames()  # type: ignore[attr-defined]  # argparse fills %(tuners)s from the action
+    p.add_argument(
+        "--tuner", action=_TunerOption, required=True, metavar="NAME",
+        help="tuner name (%(tuners)s) or package.module:Class",
+    )  # fmt: skip
     p.add_argument("--trajectory", default="spiral", metavar="NAME", help="trajectory name (default: spiral)")
     p.add_argument("--budget", required=True, type=int, metavar="FLIGHTS", help="maximum number of flights")
     p.add_argument("--seed", type=int, default=0, metavar="S", help="tuner seed (default: 0)")
