@@ -73,10 +73,12 @@ def test_submit_watch_and_plot_from_the_dashboard(server_factory: Any, tmp_path:
             )
             page.wait_for_selector("#jobs tbody tr[data-status='succeeded']", timeout=120_000)
             # following a running job, the page stays far inside the owner's request budget (600 a minute by
-            # default; a page refreshing on every progress event spent it within a minute on a slow machine)
+            # default; a page refreshing on every progress event, up to five a second with 2-3 requests each, spent
+            # it within a minute on a slow machine): at most one refresh per 1.5 s while it runs (<= 2 requests a
+            # second) beside a fixed dozen at the submit and the end (a rate alone failed once the job got fast)
             following = time.monotonic() - t_submit
             calls = sum(1 for t in api_calls if t >= t_submit)
-            assert calls / following < 4.0, (calls, following)
+            assert calls <= 12 + 2.0 * following, (calls, following)
             assert row.locator(".evals").inner_text() == "2000/2000"
             # the detail view: convergence per swarm (3 traces for COOP-PSO) and the 3-D path (2 traces)
             page.wait_for_selector("#detail-status.succeeded", timeout=30_000)
