@@ -226,6 +226,19 @@ def face_step(
             return 0
         clipped = x[free]
         x[free] = y
+    if worst_multiplier(H, f, x, face, g) >= 0:
+        if free >= 0:
+            x[free] = clipped
+        return 0
+    return 1 if free < 0 else 2
+
+
+@inline_kernel
+def worst_multiplier(H: FloatArray, f: FloatArray, x: FloatArray, state: IntArray, g: FloatArray) -> int:
+    """The multipliers of the fixed variables at ``x`` (``g = Hx + f`` into ``g``; ``g_i`` at a lower bound, ``-g_i``
+    at an upper one, ``state`` as :func:`clip_to_box` writes it): the variable whose multiplier is the most negative
+    beyond the tolerance (:data:`MULT_TOL`), or -1 when every sign is right (``x`` minimizes the QP)."""
+    n = f.shape[0]
     gmax = 0.0
     for i in range(n):
         t = f[i]
@@ -234,14 +247,19 @@ def face_step(
         g[i] = t
         if abs(t) > gmax:
             gmax = abs(t)
+    worst = -1
     worst_val = -MULT_TOL * (1.0 + gmax)
     for i in range(n):
-        lam = g[i] if face[i] == -1 else -g[i]  # the multiplier of a variable at its lower or upper bound
-        if face[i] != 0 and lam < worst_val:
-            if free >= 0:
-                x[free] = clipped
-            return 0
-    return 1 if free < 0 else 2
+        if state[i] == -1:
+            lam = g[i]
+        elif state[i] == 1:
+            lam = -g[i]
+        else:
+            continue
+        if lam < worst_val:
+            worst_val = lam
+            worst = i
+    return worst
 
 
 @inline_kernel
@@ -363,26 +381,7 @@ def active_set(
             for a in range(nf):
                 x[free[a]] = y[a]
         # x minimizes over the current face: check the multipliers of the fixed variables
-        gmax = 0.0
-        for i in range(n):
-            t = f[i]
-            for j in range(n):
-                t += H[i, j] * x[j]
-            g[i] = t
-            if abs(t) > gmax:
-                gmax = abs(t)
-        worst = -1
-        worst_val = -MULT_TOL * (1.0 + gmax)
-        for i in range(n):
-            if state[i] == -1:
-                lam = g[i]
-            elif state[i] == 1:
-                lam = -g[i]
-            else:
-                continue
-            if lam < worst_val:
-                worst_val = lam
-                worst = i
+        worst = worst_multiplier(H, f, x, state, g)
         if worst < 0:
             return solves
         state[worst] = 0
@@ -446,4 +445,5 @@ __all__ = [
     "solve_box_qp_from",
     "solve_box_qp_pair",
     "unconstrained_pair",
+    "worst_multiplier",
 ]
