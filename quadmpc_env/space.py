@@ -21,7 +21,7 @@ The MPC-PID stack's space is :data:`quadmpc_env.params.MPC_PID_SPACE`; the PID c
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any, ClassVar, NamedTuple, Self
@@ -373,14 +373,19 @@ class ParameterSpace:
         ints = getattr(self.params_cls, "INTEGERS", None)
         return V, [(n in ints) if ints is not None else bool(self.is_int[i]) for i, n in enumerate(self.names)]
 
-    def physical_rows(self, A: object) -> list[list[float | int]]:
+    def physical_rows(self, A: object) -> list[list[float | int | None]]:
         """Rows of normalized vectors ``(m, n)`` (flown ones: finite, in [-1, 1]) -> their physical values in
         ``names`` order, each exactly :meth:`physical`'s (integers as ``int``), decoded in one vectorized pass
         (a per-flight log of thousands of rows would otherwise build and validate a parameter set per row)."""
-        V, as_int = self.physical_array(A)
-        cols = [[int(v) if np.isfinite(v) else None for v in V[:, i]] if as_int[i] else V[:, i].tolist()
-                for i in range(len(self.names))]  # fmt: skip  # None: a row that cannot be flown (non-finite)
-        return [list(r) for r in zip(*cols, strict=True)] if cols else [[] for _ in range(V.shape[0])]
+        return physical_values(*self.physical_array(A))
 
 
-__all__ = ["SCALES", "Bound", "NamedParams", "ParameterSpace", "as_real_array"]
+def physical_values(V: FloatArray, as_int: Sequence[bool]) -> list[list[float | int | None]]:
+    """The rows of :meth:`ParameterSpace.physical_array`'s ``(V, as_int)`` as value lists: the flagged columns as
+    ``int`` (None in a row that cannot be flown: non-finite), the others as floats."""
+    cols = [[int(v) if np.isfinite(v) else None for v in V[:, i]] if as_int[i] else V[:, i].tolist()
+            for i in range(V.shape[1])]  # fmt: skip
+    return [list(r) for r in zip(*cols, strict=True)] if cols else [[] for _ in range(V.shape[0])]
+
+
+__all__ = ["SCALES", "Bound", "NamedParams", "ParameterSpace", "as_real_array", "physical_values"]

@@ -249,12 +249,11 @@ class EvaluationRows:
         names: tuple[str, ...] | None = None,
         metric_names: tuple[str, ...] = (),
         physical: Any = None,
-        physical_rows: Any = None,
         physical_array: Any = None,
     ) -> None:
         self.names = names if names is not None and len(names) == dim else tuple(f"x{i}" for i in range(dim))
-        self.physical_rows = physical_rows if physical is not None else None
-        self.physical_array = physical_array if physical_rows is not None else None
+        # a batch's physical values in one decode (``ParameterSpace.physical_array``), else ``physical`` per row
+        self.physical_array = physical_array if physical is not None else None
         own = ("evaluation", "generation", "wall_time", "fitness", "error")
         self.metric_names = tuple(m for m in metric_names if m not in own)
         self.physical = physical
@@ -272,7 +271,11 @@ class EvaluationRows:
         metrics = evaluation.metrics if len(evaluation.metrics) == len(X) else [{}] * len(X)
         out = []
         A = np.asarray(X, dtype=np.float64)
-        batch = self.physical_rows(A) if self.physical_rows is not None and len(A) else None
+        batch = None
+        if self.physical_array is not None and len(A):
+            from quadmpc_env.space import physical_values
+
+            batch = physical_values(*self.physical_array(A))
         for i, x in enumerate(A):
             m = metrics[i]
             row: list[Any] = [first + i, generation, float(wall_time), float(evaluation.fitness[i]), errors.get(i, "")]
@@ -316,14 +319,10 @@ class EvaluationRows:
             *map(_column_text, zip(*(list(map(m.get, self.metric_names)) for m in metrics), strict=True)),
         ]  # fmt: skip
         lines = [",".join(r) for r in zip(*columns, strict=True)]
-        blocks = [float_texts(A)] if A.shape[1] else []
-        if not self.names:
-            pass
-        elif self.physical_array is not None:
+        blocks = [float_texts(A)] if A.shape[1] else []  # a vector without entries adds no field
+        if self.names and self.physical_array is not None:
             blocks.append(_typed_texts(*self.physical_array(A)))
-        elif self.physical_rows is not None:
-            blocks.append(_rows_text(self.physical_rows(A)))
-        elif self.physical is not None:
+        elif self.names and self.physical is not None:
             blocks.append(_rows_text([[p[k] for k in self.names] for p in map(self.physical, A)]))
         return "".join(",".join(r) + "\r\n" for r in zip(lines, *blocks, strict=True))
 
@@ -346,8 +345,12 @@ def float_texts(M: Any) -> list[str]:
         return [""] * len(M)
     if not np.isfinite(M).all():
         return [",".join(map(float_text, r)) for r in M.tolist()]
-    text = orjson.dumps(M, option=orjson.OPT_SERIALIZE_NUMPY).decode()
-    return text[2:-2].split("],[")
+    return _json_rows(M)
+
+
+def _json_rows(M: Any) -> list[str]:
+    """The rows of a C-contiguous numeric array ``(n, d >= 1)`` as orjson writes them, comma-joined, in one call."""
+    return orjson.dumps(M, option=orjson.OPT_SERIALIZE_NUMPY).decode()[2:-2].split("],[")
 
 
 def _typed_texts(V: Any, as_int: Sequence[bool]) -> list[str]:
@@ -365,8 +368,7 @@ def _typed_texts(V: Any, as_int: Sequence[bool]) -> list[str]:
         if as_int[j] and not np.isfinite(block).all():  # a row that was not flown (e.g. NaN): its integer empty
             pieces.append([",".join(str(int(v)) if math.isfinite(v) else "" for v in r) for r in block.tolist()])
         elif as_int[j]:
-            pieces.append(orjson.dumps(np.ascontiguousarray(block, dtype=np.int64), option=orjson.OPT_SERIALIZE_NUMPY)
-                          .decode()[2:-2].split("],["))  # fmt: skip
+            pieces.append(_json_rows(np.ascontiguousarray(block, dtype=np.int64)))
         else:
             pieces.append(float_texts(block))
         j = k
@@ -431,13 +433,9 @@ class EvaluationLog(EvaluationRows):
         names: tuple[str, ...] | None = None,
         metric_names: tuple[str, ...] = (),
         physical: Any = None,
-        physical_rows: Any = None,
         physical_array: Any = None,
     ) -> None:
-        super().__init__(
-            dim, names=names, metric_names=metric_names, physical=physical, physical_rows=physical_rows,
-            physical_array=physical_array,
-        )  # fmt: skip
+        super().__init__(dim, names=names, metric_names=metric_names, physical=physical, physical_array=physical_array)
         self.path = Path(path)
 
     def open(self, keep: int) -> None:

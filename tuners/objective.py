@@ -350,12 +350,9 @@ class FlightObjective:
         """The physical parameters of a normalized vector (what results report as ``best_params``)."""
         return self.space.physical(np.asarray(vector, dtype=np.float64))
 
-    def physical_rows(self, X: object) -> list[list[float | int]]:
-        """:meth:`physical` of every row of ``X`` (flown rows), as value lists in the space's name order."""
-        return self.space.physical_rows(X)
-
     def physical_array(self, X: object) -> tuple[FloatArray, list[bool]]:
-        """:meth:`physical_rows` as one float64 array and, per name, whether the value is an integer."""
+        """:meth:`physical` of every row of ``X`` in one decode: the values ``(n, 28)`` float64 in the space's name
+        order and, per name, whether :meth:`physical` gives it as an integer."""
         return self.space.physical_array(X)
 
     def __call__(self, X: FloatArray) -> FloatArray:

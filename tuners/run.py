@@ -565,7 +565,6 @@ def evaluation_log(path: str | os.PathLike[str], dim: int, objective: Objective)
     values when it has them (a :class:`~tuners.objective.FlightObjective` does)."""
     space = getattr(objective, "space", None)
     physical = getattr(objective, "physical", None)
-    rows = getattr(objective, "physical_rows", None)
     array = getattr(objective, "physical_array", None)
     return EvaluationLog(
         path,
@@ -573,8 +572,7 @@ def evaluation_log(path: str | os.PathLike[str], dim: int, objective: Objective)
         names=getattr(space, "names", None),
         metric_names=tuple(getattr(objective, "metric_names", ())),
         physical=physical if callable(physical) else None,
-        physical_rows=rows if callable(physical) and callable(rows) else None,
-        physical_array=array if callable(physical) and callable(rows) and callable(array) else None,
+        physical_array=array if callable(physical) and callable(array) else None,
     )
 
 

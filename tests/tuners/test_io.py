@@ -134,6 +134,7 @@ def test_flight_log_text_is_what_csv_writer_writes(tmp_path: Path) -> None:
     import numpy as np
 
     from quadmpc_env import FlightConfig
+    from tuners._io import EvaluationLog
     from tuners.objective import Evaluation, FlightObjective
     from tuners.run import evaluation_log
 
@@ -158,6 +159,12 @@ def test_flight_log_text_is_what_csv_writer_writes(tmp_path: Path) -> None:
         buf = io.StringIO(newline="")
         csv.writer(buf).writerows(log.csv_row(r) for r in log.rows(40, X_, ev, 3, wall))  # type: ignore[arg-type]
         assert log.csv_text(40, X_, ev, 3, wall) == buf.getvalue()  # type: ignore[arg-type]
+    # a log given only physical() (per row, no batch decode) writes the same text as the decoded batch
+    per_row = EvaluationLog(
+        tmp_path / "p.csv", 28, names=log.names, metric_names=log.metric_names, physical=obj.physical
+    )
+    assert per_row.csv_text(40, X, ev, 3, 1.0) == log.csv_text(40, X, ev, 3, 1.0)  # type: ignore[arg-type]
+    assert per_row.rows(40, X, ev, 3, 1.0) == log.rows(40, X, ev, 3, 1.0)  # type: ignore[arg-type]
     assert ",nan," in buf.getvalue().splitlines()[-1] and ",-9223372036854775808," not in buf.getvalue()
     log.open(0)
     log.append(40, X, ev, 3, 1.0)

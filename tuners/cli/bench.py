@@ -124,7 +124,7 @@ def tune_overhead(
         "tune_flights_per_s": flights / min(t_tune),
         "overhead": min(t_tune) / min(t_engine) - 1.0,
         # the same run without its per-flight log (--no-flight-log): the loop's own cost; the difference is the
-        # log's, mostly writing ~75 floats per flight exactly (repr, ~0.4 us each in CPython)
+        # log's (~80 values per flight as exact text, then the Parquet copy)
         "overhead_without_flight_log": min(t_nolog) / min(t_engine) - 1.0,
         "flight_log_us_per_flight": (min(t_tune) - min(t_nolog)) / flights * 1e6,
     }

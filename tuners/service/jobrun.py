@@ -171,7 +171,7 @@ def flight_rows(objective: JobObjective) -> EvaluationRows:
         names=names,
         metric_names=tuple(fo.metric_names),
         physical=fo.physical,
-        physical_rows=fo.physical_rows,
+        physical_array=fo.physical_array,
     )
 
 
