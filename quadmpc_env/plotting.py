@@ -154,7 +154,8 @@ def render_reference(trajectory: Trajectory, width: int = 800, height: int = 400
 
 def finite_rows(a: np.ndarray) -> np.ndarray:  # type: ignore[type-arg]
     """Rows of ``a`` without NaN (recorded arrays of a divergent flight end early)."""
-    return a[np.all(np.isfinite(a), axis=1)]
+    rows: np.ndarray = a[np.all(np.isfinite(a), axis=1)]  # type: ignore[type-arg]
+    return rows
 
 
 __all__ = ["plot_inputs", "plot_path3d", "plot_timeseries", "render_frame", "render_reference"]
