@@ -54,5 +54,15 @@ def test_a_checkpoint_of_the_first_round_resumes_to_the_uninterrupted_result(tag
     if isinstance(got.get("best_metrics"), dict) and isinstance(want.get("best_metrics"), dict):
         # metrics added since (the effort metrics, the scenario flown): the old ones must be the same numbers
         got["best_metrics"] = {k: v for k, v in got["best_metrics"].items() if k in want["best_metrics"]}
+    # an RL tuner's training diagnostics (SB3's logged losses, float32 torch) depend on the CPU's math kernels:
+    # MKL takes other code paths on this AMD EPYC than on the Intel machine that wrote the data (same torch
+    # 2.13.0; measured: PPO's loss and approx_kl differ in the 6th-7th digit, MKL_CBWR does not remove it). They
+    # are compared to float32 precision; every candidate, fitness and count stays exact.
+    logged = getattr(type(tuner), "_LOGGED", ())
+    for g, w in zip(got.get("history", []), want.get("history", []), strict=True):
+        for k in logged:
+            if isinstance(w.get(k), float) and isinstance(g.get(k), float):
+                assert g[k] == pytest.approx(w[k], rel=1e-5, abs=1e-6), (g["generation"], k)
+                g[k] = w[k]
     assert got == want
     shutil.rmtree(tmp_path, ignore_errors=True)
