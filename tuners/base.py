@@ -581,6 +581,9 @@ def _json_safe(value: Any, what: str) -> Any:
 
 def _match_rows(asked: FloatArray, told: FloatArray) -> tuple[IntArray, list[int]]:
     """Index of each told row in ``asked`` (exact equality, each asked row used once) and the unmatched rows."""
+    m = len(told)
+    if m <= len(asked) and np.array_equal(asked[:m], told):  # the usual tell: the batch, or a prefix, as asked
+        return np.arange(m, dtype=np.int64), []
     slots: dict[bytes, list[int]] = {}
     for i in range(len(asked) - 1, -1, -1):  # reversed so pop() hands out the lowest index first
         slots.setdefault(asked[i].tobytes(), []).append(i)
