@@ -100,3 +100,22 @@ def test_best_fitness_is_never_nan_or_inf_in_results():
     r = tune(make_tuner("random", seed=0), sphere, 120)
     assert math.isfinite(r.best_fitness)
     json.dumps(r.to_dict(), allow_nan=False)
+
+
+def test_told_rows_are_matched_to_the_asked_batch_lowest_index_first() -> None:
+    """_match_rows: the batch as asked (or its prefix) takes the one-comparison path; permuted rows, duplicates
+    and foreign rows the per-row lookup; both give each told row the lowest unused asked index."""
+    import numpy as np
+
+    from tuners.base import _match_rows
+
+    asked = np.array([[0.1, 0.2], [0.3, 0.4], [0.1, 0.2], [0.5, 0.6]])
+    for told, index, foreign in (
+        (asked, [0, 1, 2, 3], []),
+        (asked[:3], [0, 1, 2], []),
+        (asked[[2, 0]], [0, 2], []),  # the two equal rows: lowest index first, whichever was told first
+        (asked[[3, 1]], [3, 1], []),
+        (np.vstack([asked[:1], [[0.9, 0.9]], asked[:1], asked[:1]]), None, [1, 3]),  # unknown row; one told 3 times
+    ):
+        got, bad = _match_rows(asked, told)
+        assert bad == foreign and (index is None or got.tolist() == index)
