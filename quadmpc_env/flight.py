@@ -11,9 +11,9 @@ paper's ideal one, bit for bit.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol, TypeAlias, cast
+from typing import Any, Protocol, TypeAlias, cast, overload
 
 import numpy as np
 
@@ -134,12 +134,84 @@ class BatchResult:
         """Every metric of flight ``i`` by name (see :func:`metrics_from_row`)."""
         return metrics_from_row(self.rows[i], self.config, None if self.scenarios is None else self.scenarios[i])
 
+    def all_metrics(self) -> BatchMetrics:
+        """:meth:`metrics` of every flight, as a sequence that builds a flight's dict when it is first read."""
+        return BatchMetrics(self.rows, self.config, self.scenarios)
+
+
+class BatchMetrics(Sequence[dict[str, Any]]):
+    """The metrics dicts of a batch's flights (:func:`metrics_from_row` of each result row), each built when first
+    read and then kept (so a change to one persists, as in a tuple of dicts).
+
+    A tuning loop reads the best flight's metrics only; a per-flight log formats the columns straight from
+    :attr:`rows`. ``rows`` is ``(n, len(RESULT_NAMES))``, ``scenarios`` the scenario of each row (None: all ideal).
+    """
+
+    __slots__ = ("_built", "config", "rows", "scenarios")
+
+    def __init__(self, rows: FloatArray, config: FlightConfig, scenarios: Sequence[Scenario | None] | None = None):
+        if scenarios is not None and len(scenarios) != len(rows):
+            raise ValueError(f"BatchMetrics: {len(scenarios)} scenarios for {len(rows)} rows (expected one per row)")
+        self.rows = rows
+        self.config = config
+        self.scenarios = None if scenarios is None else tuple(scenarios)
+        self._built: list[dict[str, Any] | None] = [None] * len(rows)
+
+    def __len__(self) -> int:
+        return len(self._built)
+
+    def _get(self, i: int) -> dict[str, Any]:
+        d = self._built[i]
+        if d is None:
+            sc = None if self.scenarios is None else self.scenarios[i]
+            d = self._built[i] = metrics_from_row(self.rows[i], self.config, sc)
+        return d
+
+    @overload
+    def __getitem__(self, i: int) -> dict[str, Any]: ...
+    @overload
+    def __getitem__(self, i: slice) -> tuple[dict[str, Any], ...]: ...
+    def __getitem__(self, i: int | slice) -> dict[str, Any] | tuple[dict[str, Any], ...]:
+        if isinstance(i, slice):
+            return tuple(self._get(k) for k in range(*i.indices(len(self))))
+        n = len(self)
+        if not -n <= i < n:
+            raise IndexError(f"flight {i} of a batch of {n}")
+        return self._get(i % n)
+
+    def __iter__(self) -> Iterator[dict[str, Any]]:
+        return (self._get(k) for k in range(len(self)))
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, BatchMetrics | tuple | list):
+            return len(self) == len(other) and all(a == b for a, b in zip(self, other, strict=True))
+        return NotImplemented
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return f"BatchMetrics({len(self)} flights)"
+
+    def __reduce__(self) -> tuple[Any, ...]:  # the rows, not the dicts built so far (a worker's result is read once)
+        return (BatchMetrics, (self.rows, self.config, self.scenarios))
+
+    @staticmethod
+    def concat(parts: Sequence[BatchMetrics]) -> BatchMetrics:
+        """The flights of consecutive batches flown with one configuration, as one sequence (dicts not built)."""
+        if not parts:
+            raise ValueError("BatchMetrics.concat: no parts")
+        rows = np.concatenate([p.rows for p in parts]) if len(parts) > 1 else parts[0].rows
+        named = any(p.scenarios is not None for p in parts)
+        scenarios = [s for p in parts for s in (p.scenarios or (None,) * len(p))] if named else None
+        return BatchMetrics(rows, parts[0].config, scenarios)
+
 
 #: The metrics of a flight, as :func:`metrics_from_row` names them (the per-flight logs' columns).
 METRIC_NAMES: tuple[str, ...] = (
     *RESULT_NAMES, "crashed", "crash_reason", "sample_period", "scenario", "scenario_seed",
 )  # fmt: skip
-_INTEGER_RESULTS = frozenset(("qp_fallbacks", "status", "steps", "samples"))
+#: The results :func:`metrics_from_row` gives as integers.
+INTEGER_RESULTS = frozenset(("qp_fallbacks", "status", "steps", "samples"))
 
 
 def metrics_from_row(row: FloatArray, config: FlightConfig, scenario: Scenario | None = None) -> dict[str, Any]:
@@ -147,7 +219,7 @@ def metrics_from_row(row: FloatArray, config: FlightConfig, scenario: Scenario |
     scenario flown: ``scenario`` (its name, ``nominal`` for None) and ``scenario_seed``."""
     values = row.tolist()  # Python floats, one conversion for the row
     d: dict[str, Any] = dict(zip(RESULT_NAMES, values, strict=False))
-    for name in _INTEGER_RESULTS:
+    for name in INTEGER_RESULTS:
         if name in d:
             d[name] = int(d[name])
     status = d["status"]
@@ -464,7 +536,9 @@ def fly_batch(
 
 
 __all__ = [
+    "INTEGER_RESULTS",
     "METRIC_NAMES",
+    "BatchMetrics",
     "BatchResult",
     "Flight",
     "ParameterSet",

@@ -17,8 +17,9 @@ import numpy as np
 
 from quadmpc_env import FlightConfig, fly, fly_batch
 from quadmpc_env._types import FloatArray
+from quadmpc_env.closed_loop import R_FITNESS
 from quadmpc_env.errors import InvalidConfig, unknown_name
-from quadmpc_env.flight import METRIC_NAMES, Flight, metrics_from_row
+from quadmpc_env.flight import METRIC_NAMES, BatchMetrics, Flight
 from quadmpc_env.params import MPC_PID_SPACE, N_PARAMS
 from quadmpc_env.scenario import Scenario
 from quadmpc_env.scenarios import get as get_scenario
@@ -57,14 +58,15 @@ class Evaluation:
 
     Attributes:
         fitness: ``(n,)`` float64, finite.
-        metrics: per row, a dict of every metric (JSON-safe), or empty when the objective gives none.
+        metrics: per row, a dict of every metric (JSON-safe), or empty when the objective gives none; a sequence
+            (a tuple, or a :class:`~quadmpc_env.flight.BatchMetrics` that builds a row's dict when it is read).
         errors: ``(row, message)`` for rows whose evaluation raised (their fitness is the objective's penalty).
         objectives: ``(n, m)`` every score of a multi-objective evaluation (``fitness`` is its first column);
             ``None`` for a single objective.
     """
 
     fitness: FloatArray
-    metrics: tuple[dict[str, Any], ...] = ()
+    metrics: Sequence[dict[str, Any]] = ()
     errors: tuple[tuple[int, str], ...] = ()
     objectives: FloatArray | None = None
 
@@ -76,7 +78,12 @@ class Evaluation:
         """Join evaluations of consecutive chunks (row numbers of errors are shifted accordingly)."""
         fitness = np.concatenate([p.fitness for p in parts]) if parts else np.zeros(0)
         has_metrics = all(len(p.metrics) == len(p) for p in parts)
-        metrics = tuple(m for p in parts for m in p.metrics) if has_metrics else ()
+        metrics: Sequence[dict[str, Any]] = ()
+        lazy = [p.metrics for p in parts if isinstance(p.metrics, BatchMetrics)]
+        if has_metrics and parts and len(lazy) == len(parts) and all(m.config == lazy[0].config for m in lazy):
+            metrics = BatchMetrics.concat(lazy)
+        elif has_metrics:
+            metrics = tuple(m for p in parts for m in p.metrics)
         errors: list[tuple[int, str]] = []
         offset = 0
         for p in parts:
@@ -358,7 +365,7 @@ class FlightObjective:
     def __call__(self, X: FloatArray) -> FloatArray:
         return self.evaluate(X).fitness
 
-    def _fly(self, A: FloatArray, parallel: bool) -> list[dict[str, Any]]:
+    def _fly(self, A: FloatArray, parallel: bool) -> BatchMetrics:
         """Every flight of the rows of ``A``: ``len(A) * S`` metrics dicts, row-major (row, then scenario)."""
         if not self.scenarios:
             res = fly_batch(A, self.trajectory, self.config, parallel=parallel, space=self.space)
@@ -368,7 +375,7 @@ class FlightObjective:
                 np.repeat(A, S, axis=0), self.trajectory, self.config, parallel=parallel, space=self.space,
                 scenario=list(self.scenarios) * len(A),
             )  # fmt: skip
-        return [metrics_from_row(res.rows[i], self.config) for i in range(len(res.rows))]
+        return res.all_metrics()
 
     def flights(self, X: object) -> list[dict[str, Any]]:
         """Every flight's metrics, one dict per (row, scenario) pair, row-major, in the calling process: what a
@@ -376,13 +383,15 @@ class FlightObjective:
         A = np.atleast_2d(np.asarray(X, dtype=np.float64))
         if A.shape[1] != N_PARAMS:
             raise EvaluationError(f"FlightObjective expects candidates of shape (n, {N_PARAMS}), got {A.shape}")
-        return self._fly(A, self.parallel)
+        return list(self._fly(A, self.parallel))
 
-    def _combine(self, flights: list[dict[str, Any]], n: int) -> tuple[FloatArray, FloatArray, list[dict[str, Any]]]:
+    def _combine(
+        self, flights: BatchMetrics, n: int
+    ) -> tuple[FloatArray, FloatArray, BatchMetrics | tuple[dict[str, Any], ...]]:
         """Scores ``(n, m)`` (aggregated over scenarios), fitness ``(n,)`` and the rows' metrics."""
         S = self.flights_per_evaluation
         if S == 1 and tuple(self.scores) == ("sed",):  # the paper's objective: each row's one fitness, as it is
-            fitness = np.array([float(f["fitness"]) for f in flights], dtype=np.float64)
+            fitness = np.array(flights.rows[:, R_FITNESS], dtype=np.float64)
             return fitness[:, None].copy(), fitness, flights
         ns = self.n_samples
         V = np.array([[flight_score(sc, f, ns) for sc in self.scores] for f in flights], dtype=np.float64)
@@ -397,7 +406,7 @@ class FlightObjective:
                 m["sed"] = float(np.mean([f["fitness"] for f in group]))
                 m["fitness"] = float(values[i, 0])
             rows.append(m)
-        return values, values[:, 0].copy(), rows
+        return values, values[:, 0].copy(), tuple(rows)
 
     def evaluate(self, X: FloatArray) -> Evaluation:
         """Fly every row of ``X (n, 28)`` (once per scenario); scores, every metric per row, the rows that raised."""
@@ -408,14 +417,14 @@ class FlightObjective:
         if len(A) == 0:
             return Evaluation(fitness=np.zeros(0), objectives=np.zeros((0, self.n_objectives)) if multi else None)
         try:
-            flights = self._fly(A, self.parallel)
+            flights: BatchMetrics | None = self._fly(A, self.parallel)
         except EvaluationError:
             raise
         except Exception:  # isolate the failing flights: fly the rows one by one
-            flights = []
-        if flights:
+            flights = None
+        if flights is not None:
             values, fitness, rows = self._combine(flights, len(A))
-            return Evaluation(fitness=fitness, metrics=tuple(rows), objectives=values if multi else None)
+            return Evaluation(fitness=fitness, metrics=rows, objectives=values if multi else None)
         values = np.empty((len(A), self.n_objectives))
         metrics: list[dict[str, Any]] = []
         errors: list[tuple[int, str]] = []
@@ -475,7 +484,7 @@ def expand_scenarios(scenarios: object, seeds: int | Sequence[int] | None = None
     return tuple(sc.with_seed(k) for sc in base for k in seed_list)
 
 
-def _mean_metrics(group: list[dict[str, Any]]) -> dict[str, Any]:
+def _mean_metrics(group: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """One row's metrics over its scenario flights: numeric means, ``crashed`` if any, the first reason."""
     out: dict[str, Any] = {}
     for key in group[0]:

@@ -147,3 +147,20 @@ def test_a_scenario_run_is_reproducible_and_differs_from_the_ideal_one() -> None
     assert a.best_fitness == b.best_fitness and a.best_vector.tolist() == b.best_vector.tolist()
     assert a.best_fitness != ideal.best_fitness
     assert json.loads(json.dumps(a.to_dict()))["objective"]["scenarios"][0]["name"] == "realistic"
+
+
+def test_scenario_flights_are_labelled_with_the_scenario_flown() -> None:
+    """The metrics of a scenario objective's flights name the scenario and seed flown (they said 'nominal', seed 0,
+    for every flight: the labels were taken from the ideal case)."""
+    import numpy as np
+
+    from tuners.objective import FlightObjective
+
+    x = np.full((1, 28), 0.5)
+    windy = FlightObjective("spiral", duration=1.0, scenarios="windy")
+    assert (windy.evaluate(x).metrics[0]["scenario"], windy.evaluate(x).metrics[0]["scenario_seed"]) == ("windy", 0)
+    seeded = FlightObjective("spiral", duration=1.0, scenarios="realistic", scenario_seeds=[3, 4])
+    assert [(f["scenario"], f["scenario_seed"]) for f in seeded.flights(x)] == [("realistic", 3), ("realistic", 4)]
+    row = seeded.evaluate(x).metrics[0]  # a row's mean over its flights: the shared name, no single seed
+    assert (row["scenario"], row["scenario_seed"], row["scenarios"]) == ("realistic", None, 2)
+    assert FlightObjective("spiral", duration=1.0).evaluate(x).metrics[0]["scenario"] == "nominal"
