@@ -17,10 +17,11 @@ import errno
 import json
 import math
 import os
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, NamedTuple
 
 import orjson
 
@@ -208,7 +209,8 @@ class RunLock:
             if same:
                 break
             os.close(fd)
-        os.ftruncate(fd, 0)
+        if os.fstat(fd).st_size:  # only a left-over file: on ext4, closing a truncated file waits for the disk
+            os.ftruncate(fd, 0)
         os.write(fd, f"{os.getpid()}\n".encode())
         self._fd = fd
         return self
@@ -229,6 +231,10 @@ class RunLock:
             self.path.unlink()
         os.close(self._fd)  # closing releases the flock
         self._fd = None
+
+
+#: The log's columns before the metrics (a metric of one of these names is not repeated).
+_OWN_COLUMNS = ("evaluation", "generation", "wall_time", "fitness", "error")
 
 
 class EvaluationRows:
@@ -254,8 +260,7 @@ class EvaluationRows:
         self.names = names if names is not None and len(names) == dim else tuple(f"x{i}" for i in range(dim))
         # a batch's physical values in one decode (``ParameterSpace.physical_array``), else ``physical`` per row
         self.physical_array = physical_array if physical is not None else None
-        own = ("evaluation", "generation", "wall_time", "fitness", "error")
-        self.metric_names = tuple(m for m in metric_names if m not in own)
+        self.metric_names = tuple(m for m in metric_names if m not in _OWN_COLUMNS)
         self.physical = physical
         self.columns = [
             "evaluation", "generation", "wall_time", "fitness", "error", *self.metric_names,
@@ -306,6 +311,13 @@ class EvaluationRows:
         import numpy as np
 
         A = np.ascontiguousarray(X, dtype=np.float64)
+        phys = self.physical_array(A) if self.names and self.physical_array is not None and len(A) else None
+        return self._csv_text(first, A, evaluation, generation, wall_time, phys)
+
+    def _csv_text(self, first: int, A: Any, evaluation: Any, generation: int, wall_time: float, phys: Any) -> str:
+        """:meth:`csv_text` of the contiguous float rows ``A``, ``phys`` their :attr:`physical_array` (or None)."""
+        import numpy as np
+
         n = len(A)
         if n == 0:
             return ""
@@ -315,16 +327,62 @@ class EvaluationRows:
         columns: list[list[str]] = [
             [str(first + i) for i in range(n)], [str(generation)] * n, [wall] * n,
             _column_text(np.asarray(evaluation.fitness, dtype=np.float64).tolist()),
-            [_csv_field(errors.get(i, "")) for i in range(n)],
-            *map(_column_text, zip(*(list(map(m.get, self.metric_names)) for m in metrics), strict=True)),
+            [_csv_field(errors.get(i, "")) for i in range(n)] if errors else [""] * n,
         ]  # fmt: skip
+        block = self._flight_metrics_text(metrics)
+        if block is not None:
+            columns.append(block)
+        else:
+            columns += map(_column_text, zip(*(list(map(m.get, self.metric_names)) for m in metrics), strict=True))
         lines = [",".join(r) for r in zip(*columns, strict=True)]
         blocks = [float_texts(A)] if A.shape[1] else []  # a vector without entries adds no field
-        if self.names and self.physical_array is not None:
-            blocks.append(_typed_texts(*self.physical_array(A)))
+        if phys is not None:
+            blocks.append(_typed_texts(*phys))
         elif self.names and self.physical is not None:
             blocks.append(_rows_text([[p[k] for k in self.names] for p in map(self.physical, A)]))
         return "".join(",".join(r) + "\r\n" for r in zip(lines, *blocks, strict=True))
+
+    def _flight_metrics(self, metrics: Any) -> bool:
+        """Whether ``metrics`` is a ``quadmpc_env.flight.BatchMetrics`` and this log's metric columns are exactly
+        the flight metrics (so the columns can be read from its result rows)."""
+        flight = sys.modules.get("quadmpc_env.flight")  # not imported: these metrics cannot be a BatchMetrics
+        return (
+            flight is not None
+            and isinstance(metrics, flight.BatchMetrics)
+            and self.metric_names == tuple(m for m in flight.METRIC_NAMES if m not in _OWN_COLUMNS)
+        )
+
+    def _flight_metrics_text(self, metrics: Any) -> list[str] | None:
+        """The metric fields of each row, comma-joined, straight from the result rows of a
+        ``quadmpc_env.flight.BatchMetrics`` (the same text as from its dicts, without building them); ``None``
+        for other metrics, or when this log's metric columns are not exactly the flight metrics."""
+        if not self._flight_metrics(metrics):
+            return None
+        import numpy as np
+
+        flight = sys.modules["quadmpc_env.flight"]
+        from quadmpc_env.closed_loop import R_CRASH_TIME, R_STATUS, RESULT_NAMES, S_OK, STATUS_REASONS
+
+        R = metrics.rows
+        n = len(R)
+        before = [j for j in range(R_CRASH_TIME) if RESULT_NAMES[j] not in _OWN_COLUMNS]  # fitness has its column
+        after = list(range(R_CRASH_TIME + 1, len(RESULT_NAMES)))
+        status = R[:, R_STATUS].astype(np.int64).tolist()
+        crashed = [s != S_OK for s in status]
+        crash_time = [float_text(t) if c else "" for t, c in zip(R[:, R_CRASH_TIME].tolist(), crashed, strict=True)]
+        if metrics.scenarios is None:
+            scenario, seed = ["nominal"] * n, ["0"] * n
+        else:
+            scenario = [_csv_field("nominal" if sc is None else sc.name) for sc in metrics.scenarios]
+            seed = ["0" if sc is None else str(sc.seed) for sc in metrics.scenarios]
+        columns = [
+            _typed_texts(R[:, before], [RESULT_NAMES[j] in flight.INTEGER_RESULTS for j in before]), crash_time,
+            _typed_texts(R[:, after], [RESULT_NAMES[j] in flight.INTEGER_RESULTS for j in after]),
+            ["True" if c else "False" for c in crashed],
+            [_csv_field(STATUS_REASONS.get(s, f"status {s}")) for s in status],
+            [_csv_field(metrics.config.sample_period)] * n, scenario, seed,
+        ]  # fmt: skip
+        return [",".join(r) for r in zip(*columns, strict=True)]
 
 
 def float_text(v: float) -> str:
@@ -422,8 +480,16 @@ class EvaluationLog(EvaluationRows):
 
     The columns of :class:`EvaluationRows`. ``pandas.read_csv(path)`` loads it. A resumed run first drops the rows
     the checkpoint does not cover (flown after the last checkpoint, so flown again), so every evaluation appears
-    exactly once.
+    exactly once. The file stays open during the run; every batch is flushed to it as soon as it is told, so a
+    stopped run's file holds every told evaluation. :meth:`finish` (or :meth:`close`, on an error) closes it.
+
+    The Parquet copy has one schema for every run (:meth:`arrow_schema`: a column's type does not depend on
+    whether, say, a flight crashed). It is built from the batches kept in memory (up to :data:`MAX_KEPT_ROWS`
+    rows of a run that was not resumed) rather than by parsing the CSV again, which cost as much as short flights.
     """
+
+    #: Rows of typed batches kept for the Parquet copy; a longer (or resumed) run's copy is read from the CSV.
+    MAX_KEPT_ROWS = 100_000
 
     def __init__(
         self,
@@ -437,11 +503,20 @@ class EvaluationLog(EvaluationRows):
     ) -> None:
         super().__init__(dim, names=names, metric_names=metric_names, physical=physical, physical_array=physical_array)
         self.path = Path(path)
+        self._fh: Any = None
+        self._kept: list[_Batch] | None = None
+        self._kept_rows = 0
+
+    def _failed(self, exc: OSError) -> WriteFailed:
+        err = WriteFailed(f"cannot write {os.fspath(self.path)!r}: {exc.strerror or exc}")
+        err.errno = exc.errno
+        return err
 
     def open(self, keep: int) -> None:
         """Start the file (``keep = 0``) or keep its first ``keep`` rows (a resumed run)."""
         import csv
 
+        self.close()
         rows: list[list[str]] = []
         if keep and self.path.exists():
             with self.path.open(newline="", encoding="utf-8") as fh:
@@ -456,34 +531,163 @@ class EvaluationLog(EvaluationRows):
                 w.writerow(self.columns)
                 w.writerows(rows)
             os.replace(tmp, self.path)
+            self._fh = self.path.open("a", newline="", encoding="utf-8")
         except OSError as exc:
             with contextlib.suppress(OSError):
                 tmp.unlink()
-            err = WriteFailed(f"cannot write {os.fspath(self.path)!r}: {exc.strerror or exc}")
-            err.errno = exc.errno
-            raise err from None
+            raise self._failed(exc) from None
+        self._kept = None if rows else []
+        self._kept_rows = 0
 
     def append(self, first: int, X: Any, evaluation: Any, generation: int, wall_time: float) -> None:
         """Rows for the told rows ``X`` (``evaluation`` is their Evaluation), evaluations numbered from ``first``."""
-        text = self.csv_text(first, X, evaluation, generation, wall_time)
+        import numpy as np
+
+        A = np.ascontiguousarray(X, dtype=np.float64)
+        phys = self.physical_array(A) if self.names and self.physical_array is not None and len(A) else None
+        text = self._csv_text(first, A, evaluation, generation, wall_time, phys)
         try:
-            with self.path.open("a", newline="", encoding="utf-8") as fh:
-                fh.write(text)
+            if self._fh is None:  # appended without open(): to the end of the file, which stays open
+                self._fh = self.path.open("a", newline="", encoding="utf-8")
+            self._fh.write(text)
+            self._fh.flush()
         except OSError as exc:
-            err = WriteFailed(f"cannot write {os.fspath(self.path)!r}: {exc.strerror or exc}")
-            err.errno = exc.errno
-            raise err from None
+            raise self._failed(exc) from None
+        self._keep(first, A, evaluation, generation, wall_time, phys)
+
+    def _keep(self, first: int, A: Any, evaluation: Any, generation: int, wall_time: float, phys: Any) -> None:
+        """Keep a batch for the Parquet copy while every batch can be typed without the CSV (else drop them all)."""
+        if self._kept is None or not len(A):
+            return
+        import numpy as np
+
+        typed = (
+            self._kept_rows + len(A) <= self.MAX_KEPT_ROWS
+            and not evaluation.errors
+            and self._flight_metrics(evaluation.metrics)
+            and (phys is not None or self.physical is None)
+            and (phys is None or bool(np.isfinite(phys[0]).all()))
+        )
+        if not typed:
+            self._kept = None
+            return
+        fitness = np.array(evaluation.fitness, dtype=np.float64)  # copies: a tuner may reuse its arrays
+        self._kept.append(_Batch(first, generation, wall_time, fitness, evaluation.metrics, A.copy(), phys))
+        self._kept_rows += len(A)
+
+    def close(self) -> None:
+        """Close the file (idempotent); what was appended is in it."""
+        fh, self._fh = self._fh, None
+        if fh is not None:
+            try:
+                fh.close()
+            except OSError as exc:
+                raise self._failed(exc) from None
 
     def finish(self) -> Path | None:
-        """Write ``<log>.parquet`` beside the CSV when pyarrow is installed; returns its path (or ``None``)."""
+        """Close the file and write ``<log>.parquet`` beside it when pyarrow is installed; returns its path (or
+        ``None``)."""
+        self.close()
         try:
-            import pyarrow.csv as pacsv
+            import pyarrow as pa
             import pyarrow.parquet as pq
         except ImportError:
             return None
         out = self.path.with_suffix(".parquet")
-        pq.write_table(pacsv.read_csv(self.path), out)
+        table = self._kept_table() if self._kept else None
+        if table is None:
+            table = self.csv_table()
+        # dictionary-encode the labels only: trying it on every column of unique floats tripled the write time
+        strings = [f.name for f in table.schema if pa.types.is_string(f.type)]
+        pq.write_table(table, out, use_dictionary=strings)
         return out
+
+    def arrow_schema(self) -> Any:
+        """The Parquet copy's column types: integers, floats, booleans and texts by column; a metric this log
+        does not know (a user objective's) is left to pyarrow to infer from the CSV (``None`` in the map)."""
+        import pyarrow as pa
+
+        known = {"evaluation": pa.int64(), "generation": pa.int64(), "wall_time": pa.float64(),
+                 "fitness": pa.float64(), "error": pa.string()}  # fmt: skip
+        flight = sys.modules.get("quadmpc_env.flight")
+        if flight is not None:
+            for m in flight.METRIC_NAMES:
+                kind = {"crashed": pa.bool_(), "crash_reason": pa.string(), "scenario": pa.string(),
+                        "scenario_seed": pa.int64()}.get(m)  # fmt: skip
+                known.setdefault(m, kind or (pa.int64() if m in flight.INTEGER_RESULTS else pa.float64()))
+        for n in self.names:
+            known[f"n_{n}"] = pa.float64()
+        if self.physical_array is not None and len(self.names):
+            import numpy as np
+
+            _, as_int = self.physical_array(np.zeros((1, len(self.names))))
+            for n, is_int in zip(self.names, as_int, strict=True):
+                known[n] = pa.int64() if is_int else pa.float64()
+        return {c: known.get(c) for c in self.columns}
+
+    def csv_table(self) -> Any:
+        """The CSV file as a pyarrow Table, typed by :meth:`arrow_schema` (only an empty field is a missing value:
+        ``nan`` and ``inf`` are floats, texts stay texts)."""
+        import pyarrow.csv as pacsv
+
+        types = {c: t for c, t in self.arrow_schema().items() if t is not None}
+        opts = pacsv.ConvertOptions(column_types=types, null_values=[""], true_values=["True"],
+                                    false_values=["False"], strings_can_be_null=False)  # fmt: skip
+        return pacsv.read_csv(self.path, convert_options=opts)
+
+    def _kept_table(self) -> Any:
+        """The kept batches as a pyarrow Table with exactly :meth:`csv_table`'s values (a test checks)."""
+        import numpy as np
+        import pyarrow as pa
+
+        from quadmpc_env.closed_loop import R_STATUS, RESULT_NAMES, S_OK, STATUS_REASONS
+
+        flight = sys.modules["quadmpc_env.flight"]
+        kept = self._kept or []
+        n = [len(b.X) for b in kept]
+
+        def each(values: list[Any], dtype: Any) -> Any:  # one value per batch -> one per row
+            return np.repeat(np.array(values, dtype=dtype), n)
+
+        R = np.concatenate([b.metrics.rows for b in kept])
+        status = R[:, R_STATUS].astype(np.int64)
+        crashed = status != S_OK
+        scenarios = [s for b in kept for s in (b.metrics.scenarios or (None,) * len(b.X))]
+        cols: dict[str, Any] = {
+            "evaluation": np.concatenate([np.arange(b.first, b.first + len(b.X), dtype=np.int64) for b in kept]),
+            "generation": each([b.generation for b in kept], np.int64),
+            "wall_time": each([float(format(float(b.wall_time), ".6g")) for b in kept], np.float64),  # as written
+            "fitness": np.concatenate([b.fitness for b in kept]),
+            "error": [""] * len(R),
+            "crash_time": pa.array(R[:, RESULT_NAMES.index("crash_time")], mask=~crashed),
+            "crashed": crashed,
+            "crash_reason": [STATUS_REASONS.get(s, f"status {s}") for s in status.tolist()],
+            "sample_period": each([b.metrics.config.sample_period for b in kept], np.float64),
+            "scenario": ["nominal" if s is None else s.name for s in scenarios],
+            "scenario_seed": np.array([0 if s is None else s.seed for s in scenarios], dtype=np.int64),
+        }
+        for j, name in enumerate(RESULT_NAMES):
+            cols.setdefault(name, R[:, j].astype(np.int64) if name in flight.INTEGER_RESULTS else R[:, j])
+        A = np.concatenate([b.X for b in kept])
+        cols.update({f"n_{name}": A[:, i] for i, name in enumerate(self.names)})
+        if kept[0].phys is not None:
+            V = np.concatenate([b.phys[0] for b in kept])
+            for i, (name, is_int) in enumerate(zip(self.names, kept[0].phys[1], strict=True)):
+                cols[name] = V[:, i].astype(np.int64) if is_int else V[:, i]
+        schema = self.arrow_schema()
+        return pa.table({c: pa.array(cols[c], type=schema[c]) for c in self.columns})
+
+
+class _Batch(NamedTuple):
+    """A told batch as :class:`EvaluationLog` keeps it for its Parquet copy."""
+
+    first: int
+    generation: int
+    wall_time: float
+    fitness: Any
+    metrics: Any  # a quadmpc_env.flight.BatchMetrics
+    X: Any
+    phys: Any  # (V, as_int) of physical_array, or None
 
 
 def check_output_file(path: str | os.PathLike[str], *, flag: str, suffix: str | None = None) -> Path:

@@ -555,6 +555,8 @@ def _tune(
     finally:
         if own_executor:
             ex.close()
+        if log is not None:
+            log.close()  # a stopped run's log holds every told batch (each was flushed when told)
     if log is not None:
         log.finish()
     return tune_result(tuner, run, budget, objective_desc, ex.describe(), objective=objective)

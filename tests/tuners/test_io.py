@@ -168,6 +168,7 @@ def test_flight_log_text_is_what_csv_writer_writes(tmp_path: Path) -> None:
     assert ",nan," in buf.getvalue().splitlines()[-1] and ",-9223372036854775808," not in buf.getvalue()
     log.open(0)
     log.append(40, X, ev, 3, 1.0)
+    log.close()
     import pandas as pd
 
     back = pd.read_csv(log.path, keep_default_na=False)
@@ -194,3 +195,82 @@ def test_flight_log_of_a_vector_without_entries_matches_csv_writer() -> None:
 
     log = EvaluationLog("unused.csv", 0, metric_names=("rmse",))
     assert log.csv_text(0, X, ev, 1, 0.5) == buf.getvalue() == "0,1,0.5,1.0,,0.5\r\n1,1,0.5,2.5,,\r\n"
+
+
+def test_flight_log_of_lazy_flight_metrics_matches_their_dicts(tmp_path: Path) -> None:
+    """FlightObjective's metrics are a BatchMetrics (a row's dict is built when read); the log formats them from
+    the result rows: the same text as from the dicts and as csv.writer of csv_row, on crashed and completed
+    flights, per-row scenarios with seeds, and a scenario name that needs quoting."""
+    import csv
+    import io
+
+    import numpy as np
+
+    from quadmpc_env import FlightConfig, Scenario, fly_batch
+    from tuners.objective import Evaluation, FlightObjective
+    from tuners.run import evaluation_log
+
+    cfg = FlightConfig(duration=1.0, max_position_error=1.5)
+    obj = FlightObjective("spiral", cfg)
+    X = np.random.default_rng(5).uniform(0, 1, (6, 28))
+    X[0] = 1.0  # every gain at its top: this one diverges
+    odd = Scenario(name='gust, "strong"', wind=(3.0, 0.0, 0.0), seed=7)
+    res = fly_batch(X, "spiral", cfg, scenario=["realistic", "nominal", odd, "noisy", "nominal", odd])
+    crashed = res.crashed
+    assert crashed.any() and not crashed.all()  # both kinds of row are formatted
+    lazy = Evaluation(fitness=res.fitness, metrics=res.all_metrics(), errors=((2, "E: x, y"),))
+    dicts = Evaluation(fitness=res.fitness, metrics=tuple(res.all_metrics()), errors=lazy.errors)
+    log = evaluation_log(tmp_path / "r.flights.csv", 28, obj)
+    assert log._flight_metrics_text(lazy.metrics) is not None and log._flight_metrics_text(dicts.metrics) is None
+    buf = io.StringIO(newline="")
+    csv.writer(buf).writerows(log.csv_row(r) for r in log.rows(3, X, dicts, 2, 4.5))
+    assert log.csv_text(3, X, lazy, 2, 4.5) == log.csv_text(3, X, dicts, 2, 4.5) == buf.getvalue()
+    assert lazy.metrics[2]["scenario"] == odd.name and lazy.metrics[2]["scenario_seed"] == 7
+    assert lazy.metrics == dicts.metrics and list(lazy.metrics)[-1] is lazy.metrics[-1]  # built once, then kept
+
+
+def test_flight_log_parquet_from_kept_batches_equals_the_csv_read_back(tmp_path: Path) -> None:
+    """The Parquet copy is built from the batches in memory, not by parsing the CSV: the same table as the CSV
+    read back with the log's schema, with crashed and completed flights and per-row scenarios; a column's type does
+    not depend on the values (no crash: crash_time still float64; no error: error still a string)."""
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from quadmpc_env import FlightConfig, fly_batch
+    from tuners.objective import Evaluation, FlightObjective
+    from tuners.run import evaluation_log
+
+    cfg = FlightConfig(duration=1.0, max_position_error=1.5)
+    obj = FlightObjective("spiral", cfg)
+    log = evaluation_log(tmp_path / "r.flights.csv", 28, obj)
+    log.open(0)
+    X = np.random.default_rng(2).uniform(0, 1, (5, 28))
+    X[1] = 1.0  # diverges
+    for k, scen in enumerate((None, ["windy", "nominal", "realistic", "noisy", "windy"])):
+        res = fly_batch(X, "spiral", cfg, scenario=scen)
+        log.append(5 * k, X, Evaluation(fitness=res.fitness, metrics=res.all_metrics()), k, 0.123456789 * (k + 1))
+        X = X[::-1].copy()
+    assert log._kept is not None and log._kept_rows == 10
+    out = log.finish()
+    assert out is not None and log._fh is None
+    table = pq.read_table(out)
+    assert table.equals(log.csv_table()) and table.num_rows == 10
+    assert table.column("crashed").to_pylist().count(True) == 2
+    assert table.column("scenario").to_pylist()[5:] == ["windy", "nominal", "realistic", "noisy", "windy"]
+    # one completed flight only: same column types as above
+    log2 = evaluation_log(tmp_path / "s.flights.csv", 28, obj)
+    log2.open(0)
+    res = fly_batch(X[2:3], "spiral", cfg)
+    log2.append(0, X[2:3], Evaluation(fitness=res.fitness, metrics=res.all_metrics()), 0, 1.0)
+    t2 = pq.read_table(log2.finish())
+    assert t2.schema.equals(table.schema)
+    assert t2.schema.field("crash_time").type == pa.float64() and t2.schema.field("error").type == pa.string()
+    # a batch with an error is not typed in memory: the copy is read from the CSV, with the same schema
+    log3 = evaluation_log(tmp_path / "e.flights.csv", 28, obj)
+    log3.open(0)
+    bad = Evaluation(fitness=res.fitness, metrics=res.all_metrics(), errors=((0, "E: boom"),))
+    log3.append(0, X[2:3], bad, 0, 1.0)
+    assert log3._kept is None
+    t3 = pq.read_table(log3.finish())
+    assert t3.schema.equals(table.schema) and t3.column("error").to_pylist() == ["E: boom"]
