@@ -52,7 +52,7 @@ from quadmpc_env.model import M_G, M_IX, M_IY, M_IZ, M_M, rk4_calm, rotor_speed_
 from quadmpc_env.mpc import REF_P, REF_V, altitude_problem, attitude_references, planar_problem, prediction_matrices
 from quadmpc_env.params import PARAM_NAMES
 from quadmpc_env.pid import pid_coefficients, pid_step
-from quadmpc_env.realism import X_AIR, X_DELAY_STEPS, X_ROTORS, X_SENSE, hover_rotor_speed, scenario_plant_step, sense
+from quadmpc_env.realism import X_DELAY_STEPS, X_ROTORS, X_SENSE, hover_rotor_speed, scenario_plant_step, sense
 from quadmpc_env.work import (
     A_FALLBACKS,
     A_LAST_ERR,
@@ -367,14 +367,10 @@ def plant_step(w: FlightWork, k: int) -> None:
 
 @inline_kernel
 def plant_step_scenario(w: FlightWork, k: int) -> None:
-    """The plant over control period k under a scenario: :func:`plant_step`'s, or with moving air or rotor
-    dynamics ``realism.scenario_plant_step`` (which writes ``w.ua`` and ``w.x[12:16]`` likewise)."""
-    if w.scn[X_AIR] == 0.0 and w.scn[X_ROTORS] == 0.0:
-        plant_step(w, k)
-    else:
-        scenario_plant_step(
-            w.x, w.u, w.ua, w.plant, w.ctrl, w.scn, w.wind, w.rk, w.cfg[C_DT], int(w.cfg[C_SUBSTEPS]), k
-        )
+    """The plant over control period k under a scenario: ``realism.scenario_plant_step`` (which writes ``w.ua``
+    and ``w.x[12:16]`` as :func:`plant_step` does). Without moving air and rotor dynamics it is :func:`plant_step`'s
+    arithmetic, bit for bit; the loop then contains one copy of the plant instead of two (compile time)."""
+    scenario_plant_step(w.x, w.u, w.ua, w.plant, w.ctrl, w.scn, w.wind, w.rk, w.cfg[C_DT], int(w.cfg[C_SUBSTEPS]), k)
 
 
 @inline_kernel

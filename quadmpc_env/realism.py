@@ -31,8 +31,10 @@ true state.
   lag much faster than its step at the stage times would not converge to it). A flight starts with its rotors
   at the true plant's hover speed.
 
-The realistic path branches on the flags of ``scn`` once per control period (``closed_loop.observe`` and
-``closed_loop.plant_step``); a nominal flight pays two comparisons per period.
+The realistic path branches on the flags of ``scn`` once per control period (``closed_loop.observe_scenario``)
+and per RK4 step (:func:`scenario_plant_step`, which is also the plant of a realistic flight without moving air or
+rotor dynamics: with no wind and the mixer's own rotor speeds it is the ideal plant's RK4, bit for bit); the
+ideal flight's kernel contains none of it.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadmpc_env._jit import inline_kernel, kernel
+from quadmpc_env._jit import inline_kernel
 from quadmpc_env._layout import check_layout
 from quadmpc_env._scalar import clip
 from quadmpc_env._types import FloatArray
@@ -201,7 +203,7 @@ def _lag(c: float, o: float, lo: float, hi: float, e: float, a1: float, a2: floa
     return end, c + d * a1, c * c + 2.0 * c * d * a1 + d * d * a2
 
 
-@kernel
+@inline_kernel
 def scenario_plant_step(
     x: FloatArray,
     u: FloatArray,
@@ -220,8 +222,10 @@ def scenario_plant_step(
     controllers' model ``ctrl``, the packed settings ``scn``, the realized ``wind``, the RK4 scratch ``rk``; the
     inputs the plant gets at the end of the period go to ``ua``.
 
-    A kernel of its own, called with the arrays it reads (not inlined into the flight loop: it would double the
-    flight kernel's compile time).
+    Inlined into the flight loop: as a kernel of its own its call (about 60 words of exploded array arguments,
+    and the loop's live values spilled around it) cost more than its physics (``bench.realism()``: realistic
+    1.40-1.49x a nominal step with the call, 1.25-1.30x inlined, on a loaded 2-core machine), for about 1 s
+    more CPU in the realism kernel's cold compile.
     """
     h = dt / n
     rotors = scn[X_ROTORS] != 0.0

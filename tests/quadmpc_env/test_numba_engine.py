@@ -132,14 +132,13 @@ def test_a_first_call_that_compiles_says_so_once_on_stderr(
 
 _IDEAL_ONLY = """
 import numpy as np, quadmpc_env as q
-from quadmpc_env import numba_engine, realism
+from quadmpc_env import numba_engine
 from quadmpc_env.scenario import Scenario, scale_model
 q.fly(q.DEFAULT_PARAMS, "spiral", duration=1.0)
 heavier = Scenario(plant=scale_model(q.QuadrotorModel(), mass=1.2))  # changes the plant's parameters only
 q.fly_batch(np.zeros((2, 28)), "spiral", duration=1.0, scenario=[None, heavier])
 assert numba_engine.fly_flight.dispatcher.signatures
 assert not numba_engine.fly_flight_realistic.dispatcher.signatures
-assert not realism.scenario_plant_step.dispatcher.signatures
 q.fly(q.DEFAULT_PARAMS, "spiral", duration=1.0, scenario="windy")
 assert numba_engine.fly_flight_realistic.dispatcher.signatures
 """
