@@ -287,16 +287,18 @@ def scenario_plant_step(
             x[13] = n2
             x[14] = n3
             x[15] = n4
-        # classic RK4, its stages in a loop (one copy of eq. (6) to compile instead of four)
+        # classic RK4, its four stages written out as model.rk4_calm's (in a loop, one copy of eq. (6), the
+        # compile was 1.2 s shorter and the realistic flight 2-7 % slower, and varied more from process to process)
+        airspeed_derivative(x, u1, u2, u3, u4, omega_r, wx, wy, wz, mp, k1)
         for i in range(12):
-            tmp[i] = x[i]
-        for st in range(4):
-            airspeed_derivative(tmp, u1, u2, u3, u4, omega_r, wx, wy, wz, mp, rk[st])
-            if st < 3:
-                c = h if st == 2 else 0.5 * h
-                kst = rk[st]
-                for i in range(12):
-                    tmp[i] = x[i] + c * kst[i]
+            tmp[i] = x[i] + 0.5 * h * k1[i]
+        airspeed_derivative(tmp, u1, u2, u3, u4, omega_r, wx, wy, wz, mp, k2)
+        for i in range(12):
+            tmp[i] = x[i] + 0.5 * h * k2[i]
+        airspeed_derivative(tmp, u1, u2, u3, u4, omega_r, wx, wy, wz, mp, k3)
+        for i in range(12):
+            tmp[i] = x[i] + h * k3[i]
+        airspeed_derivative(tmp, u1, u2, u3, u4, omega_r, wx, wy, wz, mp, k4)
         for i in range(12):
             x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     if rotors:  # what the rotors give at the end of the period
