@@ -31,8 +31,10 @@ true state.
   lag much faster than its step at the stage times would not converge to it). A flight starts with its rotors
   at the true plant's hover speed.
 
-The realistic path branches on the flags of ``scn`` once per control period (``closed_loop.observe`` and
-``closed_loop.plant_step``); a nominal flight pays two comparisons per period.
+The realistic path branches on the flags of ``scn`` once per control period (``closed_loop.observe_scenario``)
+and per RK4 step (:func:`scenario_plant_step`, which is also the plant of a realistic flight without moving air or
+rotor dynamics: with no wind and the mixer's own rotor speeds it is the ideal plant's RK4, bit for bit); the
+ideal flight's kernel contains none of it.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadmpc_env._jit import inline_kernel, kernel
+from quadmpc_env._jit import inline_kernel
 from quadmpc_env._layout import check_layout
 from quadmpc_env._scalar import clip
 from quadmpc_env._types import FloatArray
@@ -201,7 +203,7 @@ def _lag(c: float, o: float, lo: float, hi: float, e: float, a1: float, a2: floa
     return end, c + d * a1, c * c + 2.0 * c * d * a1 + d * d * a2
 
 
-@kernel
+@inline_kernel
 def scenario_plant_step(
     x: FloatArray,
     u: FloatArray,
@@ -220,8 +222,10 @@ def scenario_plant_step(
     controllers' model ``ctrl``, the packed settings ``scn``, the realized ``wind``, the RK4 scratch ``rk``; the
     inputs the plant gets at the end of the period go to ``ua``.
 
-    A kernel of its own, called with the arrays it reads (not inlined into the flight loop: it would double the
-    flight kernel's compile time).
+    Inlined into the flight loop: as a kernel of its own its call (about 60 words of exploded array arguments,
+    and the loop's live values spilled around it) cost more than its physics (``bench.realism()``: realistic
+    1.40-1.49x a nominal step with the call, 1.25-1.30x inlined, on a loaded 2-core machine), for about 1 s
+    more CPU in the realism kernel's cold compile.
     """
     h = dt / n
     rotors = scn[X_ROTORS] != 0.0
@@ -283,16 +287,18 @@ def scenario_plant_step(
             x[13] = n2
             x[14] = n3
             x[15] = n4
-        # classic RK4, its stages in a loop (one copy of eq. (6) to compile instead of four)
+        # classic RK4, its four stages written out as model.rk4_calm's (in a loop, one copy of eq. (6), the
+        # compile was 1.2 s shorter and the realistic flight 2-7 % slower, and varied more from process to process)
+        airspeed_derivative(x, u1, u2, u3, u4, omega_r, wx, wy, wz, mp, k1)
         for i in range(12):
-            tmp[i] = x[i]
-        for st in range(4):
-            airspeed_derivative(tmp, u1, u2, u3, u4, omega_r, wx, wy, wz, mp, rk[st])
-            if st < 3:
-                c = h if st == 2 else 0.5 * h
-                kst = rk[st]
-                for i in range(12):
-                    tmp[i] = x[i] + c * kst[i]
+            tmp[i] = x[i] + 0.5 * h * k1[i]
+        airspeed_derivative(tmp, u1, u2, u3, u4, omega_r, wx, wy, wz, mp, k2)
+        for i in range(12):
+            tmp[i] = x[i] + 0.5 * h * k2[i]
+        airspeed_derivative(tmp, u1, u2, u3, u4, omega_r, wx, wy, wz, mp, k3)
+        for i in range(12):
+            tmp[i] = x[i] + h * k3[i]
+        airspeed_derivative(tmp, u1, u2, u3, u4, omega_r, wx, wy, wz, mp, k4)
         for i in range(12):
             x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     if rotors:  # what the rotors give at the end of the period
