@@ -16,16 +16,17 @@ the objective decrease and the method end in finitely many steps; a guard of ``1
 ``-1`` (the caller counts it as a fallback and uses the feasible iterate).
 
 The factorization is a step of its own (:func:`cholesky`) so that QPs with one Hessian share it: the x and y
-problems of the planar MPC call :func:`solve_box_qp_pair` with one factor, and when the unconstrained
+problems of the planar MPC call :func:`solve_box_qps` with one factor, and when the unconstrained
 minimizer lies inside the box (the usual case) a solve costs two triangular solves.
 
-What every QP of a control period runs (the triangular solves, the clipping into the box) is inlined into the
-two solvers the flight kernel calls (:func:`solve_box_qp_factored`, :func:`solve_box_qp_pair`); the active-set
-iterations (:func:`active_set`, needed only when a bound is hit) are a function of their own, called only then.
-The planar pair, whose QPs sit on a bound in most periods of a noisy flight, first runs the first iteration
-inline for the usual faces (:func:`face_step`: one free variable or none) and calls :func:`active_set` only when
-that iteration does not end the method. The arithmetic is the same either way (no ``fastmath``), so the split
-changes no bit.
+The flight kernel calls one solver for all three QPs of a control period, :func:`solve_box_qps`: for the x and
+y problems of the planar MPC together (one Hessian, one factor), and for the altitude problem alone.
+One solver instead of two is one kernel less to compile on a cold start (:func:`solve_box_qp_factored`, the
+single-QP solver, is what :func:`solve_box_qp` and the tests use; the pair solver's results are its results, bit
+for bit). What every QP runs (the triangular solves, the clipping into the box) is inlined into it; the active-set
+iterations (:func:`active_set`, needed only when a bound is hit) are a function of their own, called only then,
+after the first iteration has run inline for the usual faces (:func:`face_step`: one free variable or none). The
+arithmetic is the same either way (no ``fastmath``), so the split changes no bit.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from quadmpc_env._jit import inline_kernel, kernel
 from quadmpc_env._scalar import clip
 from quadmpc_env._types import FloatArray, IntArray
 
-#: The vectors of one QP as :func:`solve_box_qp_pair` takes them (rows of a (5, n) array): linear term, lower and
+#: The vectors of one QP as :func:`solve_box_qps` takes them (rows of a (5, n) array): linear term, lower and
 #: upper bound, the solution and the unconstrained minimizer (both written).
 QP_ROWS: tuple[str, ...] = ("f", "lb", "ub", "solution", "unconstrained")
 _F = QP_ROWS.index("f")
@@ -76,6 +77,22 @@ def cholesky_solve(L: FloatArray, b: FloatArray, n: int, y: FloatArray) -> None:
     """Solve ``L L' y = b`` (first ``n`` entries) by forward and back substitution."""
     for i in range(n):
         t = b[i]
+        for k in range(i):
+            t -= L[i, k] * y[k]
+        y[i] = t / L[i, i]
+    for i in range(n - 1, -1, -1):
+        t = y[i]
+        for k in range(i + 1, n):
+            t -= L[k, i] * y[k]
+        y[i] = t / L[i, i]
+
+
+@inline_kernel
+def unconstrained(L: FloatArray, f: FloatArray, n: int, y: FloatArray) -> None:
+    """The unconstrained minimizer ``y = -H^{-1} f`` from the factor ``L``: :func:`cholesky_solve` of ``-f``, the
+    same operations (without the buffer for ``-f``)."""
+    for i in range(n):
+        t = -f[i]
         for k in range(i):
             t -= L[i, k] * y[k]
         y[i] = t / L[i, i]
@@ -155,31 +172,40 @@ def _not_positive_definite(lb: FloatArray, ub: FloatArray, x: FloatArray) -> int
 
 
 @kernel
-def solve_box_qp_pair(
+def solve_box_qps(
     H: FloatArray,
     L: FloatArray,
     factored: bool,
-    q1: FloatArray,
-    q2: FloatArray,
+    qs: FloatArray,
     work: FloatArray,
     mwork: FloatArray,
     iwork: IntArray,
 ) -> tuple[int, int]:
-    """Two box QPs with one Hessian ``H`` and its factor ``L`` (the planar MPC's x and y problems).
+    """One or two box QPs with one Hessian ``H`` and its factor ``L``: ``qs`` is (m, 5, n), m = 2 for the planar
+    MPC's x and y problems, m = 1 for the altitude MPC's problem; each ``qs[j]`` has the rows of :data:`QP_ROWS`.
 
-    ``q1``, ``q2`` are (5, n), rows as :data:`QP_ROWS`. The two unconstrained minimizers come from one pass
-    (:func:`unconstrained_pair`); each QP then continues as :func:`solve_box_qp_from` does, with the first active-set
-    iteration inline for the usual faces (:func:`face_step`, the same arithmetic). Returns both solve counts
-    (-1: see :func:`solve_box_qp_factored`); the results are those of two :func:`solve_box_qp_factored` calls.
+    The unconstrained minimizers come from one pass (:func:`unconstrained_pair`; :func:`unconstrained` for one QP);
+    each QP then continues as :func:`solve_box_qp_from` does, with the first active-set iteration inline for the
+    usual faces (:func:`face_step`, the same arithmetic).
+    Returns the solve counts of ``qs[0]`` and ``qs[m - 1]`` (-1: see :func:`solve_box_qp_factored`); the results
+    are those of :func:`solve_box_qp_factored` calls, bit for bit.
     """
+    m = qs.shape[0]
+    q1 = qs[0]
+    q2 = qs[m - 1]
     if not factored:
-        return _not_positive_definite(q1[_LB], q1[_UB], q1[_X]), _not_positive_definite(q2[_LB], q2[_UB], q2[_X])
-    n = q1.shape[1]
-    unconstrained_pair(L, q1[_F], q2[_F], n, q1[_Y0], q2[_Y0])
+        for j in range(m):
+            _not_positive_definite(qs[j, _LB], qs[j, _UB], qs[j, _X])
+        return -1, -1
+    n = qs.shape[2]
+    if m == 2:
+        unconstrained_pair(L, q1[_F], q2[_F], n, q1[_Y0], q2[_Y0])
+    else:
+        unconstrained(L, q1[_F], n, q1[_Y0])
     s1 = 1
     s2 = 1
-    for j in range(2):  # one copy to compile, not two
-        q = q1 if j == 0 else q2
+    for j in range(m):  # one copy to compile, not two
+        q = qs[j]
         if clip_to_box(q[_Y0], q[_LB], q[_UB], q[_X], iwork):
             continue
         # a bound is hit: the active-set method's first iteration on the clipped face, written here for the usual
@@ -189,7 +215,7 @@ def solve_box_qp_pair(
             sj = active_set(H, q[_F], q[_LB], q[_UB], q[_X], work, mwork, iwork)
         if j == 0:
             s1 = sj
-        else:
+        if j == m - 1:
             s2 = sj
     return s1, s2
 
@@ -443,7 +469,8 @@ __all__ = [
     "solve_box_qp",
     "solve_box_qp_factored",
     "solve_box_qp_from",
-    "solve_box_qp_pair",
+    "solve_box_qps",
+    "unconstrained",
     "unconstrained_pair",
     "worst_multiplier",
 ]

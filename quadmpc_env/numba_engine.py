@@ -16,7 +16,8 @@ thread count or on which thread flew it: serial, threaded and single flights are
 kernel would do the same, at the price of a parallel compilation of the whole loop that took longer than the
 loop itself.)
 
-The x and y QPs of a period share their Hessian, so its Cholesky factor is computed once for both.
+The x and y QPs of a period share their Hessian, so its Cholesky factor is computed once for both. One solver
+kernel (``boxqp.solve_box_qps``) solves them and, alone, the altitude QP: one solver to compile, not two.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import numpy as np
 
 from quadmpc_env._jit import DISABLE_JIT, announced_entry_kernel
 from quadmpc_env._types import FloatArray
-from quadmpc_env.boxqp import cholesky, solve_box_qp_factored, solve_box_qp_pair
+from quadmpc_env.boxqp import cholesky, solve_box_qps
 from quadmpc_env.closed_loop import (
     N_RESULT,
     S_OK,
@@ -55,7 +56,9 @@ from quadmpc_env.closed_loop import (
 )  # fmt: skip
 from quadmpc_env.config import C_NSTEPS
 from quadmpc_env.realism import FlightScenario
-from quadmpc_env.work import QP_X, QP_Y, QP_Z, SUB_XY, SUB_Z, V_F, V_LB, V_UB, V_X, FlightWork
+from quadmpc_env.work import QP_X, QP_Y, QP_Z, SUB_XY, SUB_Z, V_X, FlightWork
+
+assert QP_Y == QP_X + 1, "the x and y QPs are one (2, 5, nc) slice of FlightWork.qp for boxqp.solve_box_qps"
 
 
 def _flight_kernel(realism: bool, what: str) -> Callable[[FlightWork, bool, FloatArray], None]:
@@ -85,9 +88,8 @@ def _flight_kernel(realism: bool, what: str) -> Callable[[FlightWork, bool, Floa
         lz = w.chol[SUB_Z]
         hxy = w.hess[SUB_XY]
         lxy = w.chol[SUB_XY]
-        qz = w.qp[QP_Z]
-        qx = w.qp[QP_X]
-        qy = w.qp[QP_Y]
+        qz = w.qp[QP_Z : QP_Z + 1]  # (1, 5, nc): the altitude QP
+        qxy = w.qp[QP_X : QP_Y + 1]  # (2, 5, nc): the x and the y QP
         status = S_OK
         steps = 0
         for k in range(n_steps):
@@ -97,13 +99,13 @@ def _flight_kernel(realism: bool, what: str) -> Callable[[FlightWork, bool, Floa
                 observe(w, k)
             u1ref = altitude_qp(w, ref[k])
             ok = cholesky(hz, nc, lz)
-            sz = solve_box_qp_factored(hz, lz, ok, qz[V_F], qz[V_LB], qz[V_UB], qz[V_X], w.qpv, w.qpm, w.qpi)
+            sz, _ = solve_box_qps(hz, lz, ok, qz, w.qpv, w.qpm, w.qpi)  # the altitude QP alone
             u1 = thrust(w, u1ref)
             uxr, uyr = planar_qp(w, ref[k], u1)
             ok = cholesky(hxy, nc, lxy)  # one factorization for the x and the y QP (same Hessian)
-            sx, sy = solve_box_qp_pair(hxy, lxy, ok, qx, qy, w.qpv, w.qpm, w.qpi)
+            sx, sy = solve_box_qps(hxy, lxy, ok, qxy, w.qpv, w.qpm, w.qpi)
             count_fallbacks(w, sz, sx, sy)
-            a_phi, a_theta, a_psi = attitude_loop(w, qx[V_X, 0] + uxr, qy[V_X, 0] + uyr)
+            a_phi, a_theta, a_psi = attitude_loop(w, qxy[0, V_X, 0] + uxr, qxy[1, V_X, 0] + uyr)
             apply_inputs(w, u1, a_phi, a_theta, a_psi)
             if realism:
                 plant_step_scenario(w, k)

@@ -8,7 +8,7 @@ import pytest
 import scipy.sparse as sp
 from scipy.optimize import lsq_linear
 
-from quadmpc_env.boxqp import QP_ROWS, box_qp, cholesky, solve_box_qp_factored, solve_box_qp_pair
+from quadmpc_env.boxqp import QP_ROWS, box_qp, cholesky, solve_box_qp_factored, solve_box_qps
 from quadmpc_env.mpc import attitude_references, prediction_matrices, qp_terms
 
 
@@ -109,8 +109,9 @@ def test_box_qp_agrees_with_osqp_on_thousands_of_random_problems(
 
 
 def test_the_pair_solver_is_two_single_solves_bit_for_bit(rng: np.random.Generator) -> None:
-    """solve_box_qp_pair (one pass for both unconstrained minimizers, the first active-set iteration inline for the
-    usual faces) gives exactly what solve_box_qp_factored gives each QP, on MPC-like pairs whose bounds are hit."""
+    """solve_box_qps (one pass for both unconstrained minimizers, the first active-set iteration inline for the
+    usual faces) gives exactly what solve_box_qp_factored gives each QP, on MPC-like pairs whose bounds are hit, and
+    on each QP of the pair alone (the altitude QP's call)."""
     f_, lb_, ub_, x_ = (QP_ROWS.index(r) for r in ("f", "lb", "ub", "solution"))
     faces = 0
     for trial in range(3000):
@@ -126,11 +127,14 @@ def test_the_pair_solver_is_two_single_solves_bit_for_bit(rng: np.random.Generat
             q[j, lb_], q[j, ub_] = -umax - shift, umax - shift
             q[j, f_] = rng.normal(size=n) * 10 ** rng.uniform(-1, 2)
         work, mwork, iwork = np.zeros((3, n)), np.zeros((2, n, n)), np.zeros(2 * n, dtype=np.int64)
-        s1, s2 = solve_box_qp_pair(H, L, ok, q[0], q[1], work, mwork, iwork)
+        single = q.copy()
+        s1, s2 = solve_box_qps(H, L, ok, q, work, mwork, iwork)
         for j, sj in enumerate((s1, s2)):
             x = np.zeros(n)
             ref = solve_box_qp_factored(H, L, ok, q[j, f_], q[j, lb_], q[j, ub_], x, work, mwork, iwork)
             assert sj == ref and np.array_equal(q[j, x_].view(np.int64), x.view(np.int64)), trial
+            alone = solve_box_qps(H, L, ok, single[j : j + 1], work, mwork, iwork)
+            assert alone == (ref, ref) and np.array_equal(single[j, x_].view(np.int64), x.view(np.int64)), trial
             faces += sj == 2 and int(((x == q[j, lb_]) | (x == q[j, ub_])).sum()) == n - 1
     assert faces > 200  # the inline first iteration ended the method on one free variable (348 of 6000 here)
 
