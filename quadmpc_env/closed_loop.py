@@ -24,13 +24,17 @@ solver. :func:`start_flight` sets a bundle up for a flight (its per-flight const
 
 The ``*_scenario`` steps are separate kernels so that a flight loop without them (the ideal flight's) does not
 contain the realism kernels at all (compiling them added 1.4-3.5 s of CPU to an ideal flight's cold start).
+
+The steps of a period are inline kernels (compiled into the flight loop); what runs once per flight
+(:func:`start_flight`, :func:`start_mpc`, :func:`finalize`) is compiled on its own and called: the flight kernel's
+own code is a third smaller, and its compile (which grows faster than its size) about 0.15 s shorter.
 """
 
 from __future__ import annotations
 
 import math
 
-from quadmpc_env._jit import inline_kernel
+from quadmpc_env._jit import inline_kernel, kernel
 from quadmpc_env._layout import check_layout
 from quadmpc_env._scalar import clip
 from quadmpc_env._types import FloatArray
@@ -200,7 +204,7 @@ def initial_state(w: FlightWork) -> None:
         x[2] = cfg[C_Z0]
 
 
-@inline_kernel
+@kernel
 def start_flight(w: FlightWork) -> None:
     """Set ``w`` up for the flight of its inputs: compute the per-flight constants, reset every state.
 
@@ -234,7 +238,7 @@ def start_flight(w: FlightWork) -> None:
         w.acc[A_PREV_PHI + i] = w.x[3 + i]
 
 
-@inline_kernel
+@kernel
 def start_mpc(w: FlightWork) -> None:
     """The MPC's per-flight constants: the condensed-QP matrices M, F of both subsystems (``prediction_matrices``)."""
     pv = w.pv
@@ -496,7 +500,7 @@ def record_step(w: FlightWork, k: int, n_steps: int) -> None:
             w.rec_att[k + 1, i] = w.att[i]
 
 
-@inline_kernel
+@kernel
 def finalize(w: FlightWork, status: int, steps: int, out: FloatArray) -> None:
     """Fill a result row (``R_*``) from the accumulators.
 
