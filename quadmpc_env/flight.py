@@ -141,7 +141,8 @@ class BatchResult:
 
 class BatchMetrics(Sequence[dict[str, Any]]):
     """The metrics dicts of a batch's flights (:func:`metrics_from_row` of each result row), each built when first
-    read and then kept (so a change to one persists, as in a tuple of dicts).
+    read and then kept (so a change to one persists, as in a tuple of dicts, through pickling, copies and
+    :meth:`concat` too).
 
     A tuning loop reads the best flight's metrics only; a per-flight log formats the columns straight from
     :attr:`rows`. ``rows`` is ``(n, len(RESULT_NAMES))``, ``scenarios`` the scenario of each row (None: all ideal).
@@ -192,8 +193,12 @@ class BatchMetrics(Sequence[dict[str, Any]]):
     def __repr__(self) -> str:
         return f"BatchMetrics({len(self)} flights)"
 
-    def __reduce__(self) -> tuple[Any, ...]:  # the rows, not the dicts built so far (a worker's result is read once)
-        return (BatchMetrics, (self.rows, self.config, self.scenarios))
+    def untouched(self) -> bool:
+        """Whether no flight's dict has been handed out yet (so none can have been changed)."""
+        return all(d is None for d in self._built)
+
+    def __reduce__(self) -> tuple[Any, ...]:  # the rows, and the dicts handed out so far (they may have been changed)
+        return (_rebuild_batch_metrics, (self.rows, self.config, self.scenarios, self._built))
 
     @staticmethod
     def concat(parts: Sequence[BatchMetrics]) -> BatchMetrics:
@@ -203,7 +208,16 @@ class BatchMetrics(Sequence[dict[str, Any]]):
         rows = np.concatenate([p.rows for p in parts]) if len(parts) > 1 else parts[0].rows
         named = any(p.scenarios is not None for p in parts)
         scenarios = [s for p in parts for s in (p.scenarios or (None,) * len(p))] if named else None
-        return BatchMetrics(rows, parts[0].config, scenarios)
+        return _rebuild_batch_metrics(rows, parts[0].config, scenarios, [d for p in parts for d in p._built])
+
+
+def _rebuild_batch_metrics(
+    rows: FloatArray, config: FlightConfig, scenarios: Sequence[Scenario | None] | None, built: list[Any]
+) -> BatchMetrics:
+    """A :class:`BatchMetrics` with the dicts already handed out (unpickling, copies, :meth:`BatchMetrics.concat`)."""
+    out = BatchMetrics(rows, config, scenarios)
+    out._built = list(built)
+    return out
 
 
 #: The metrics of a flight, as :func:`metrics_from_row` names them (the per-flight logs' columns).

@@ -18,6 +18,7 @@ import json
 import math
 import os
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
@@ -342,14 +343,25 @@ class EvaluationRows:
             blocks.append(_rows_text([[p[k] for k in self.names] for p in map(self.physical, A)]))
         return "".join(",".join(r) + "\r\n" for r in zip(lines, *blocks, strict=True))
 
+    def _flight_columns(self) -> bool:
+        """Whether this log's metric columns are exactly one flight's metrics (``Flight.metrics``' names): an
+        objective of one flight per evaluation scored by eq. (35). A multi-scenario objective's columns are means
+        (``steps`` 50.0) and a user objective's are its own, so neither gets the flight metrics' types."""
+        flight = sys.modules.get("quadmpc_env.flight")
+        return flight is not None and self.metric_names == tuple(
+            m for m in flight.METRIC_NAMES if m not in _OWN_COLUMNS
+        )
+
     def _flight_metrics(self, metrics: Any) -> bool:
-        """Whether ``metrics`` is a ``quadmpc_env.flight.BatchMetrics`` and this log's metric columns are exactly
-        the flight metrics (so the columns can be read from its result rows)."""
+        """Whether ``metrics`` is a ``quadmpc_env.flight.BatchMetrics`` none of whose dicts was handed out yet (so
+        none can have been changed: its result rows are all there is) and this log's metric columns are exactly the
+        flight metrics, so the columns can be read from the rows."""
         flight = sys.modules.get("quadmpc_env.flight")  # not imported: these metrics cannot be a BatchMetrics
         return (
             flight is not None
             and isinstance(metrics, flight.BatchMetrics)
-            and self.metric_names == tuple(m for m in flight.METRIC_NAMES if m not in _OWN_COLUMNS)
+            and metrics.untouched()
+            and self._flight_columns()
         )
 
     def _flight_metrics_text(self, metrics: Any) -> list[str] | None:
@@ -547,10 +559,12 @@ class EvaluationLog(EvaluationRows):
         phys = self.physical_array(A) if self.names and self.physical_array is not None and len(A) else None
         text = self._csv_text(first, A, evaluation, generation, wall_time, phys)
         try:
-            if self._fh is None:  # appended without open(): to the end of the file, which stays open
-                self._fh = self.path.open("a", newline="", encoding="utf-8")
-            self._fh.write(text)
-            self._fh.flush()
+            if self._fh is None:  # appended without open() (or after close()): to the end of the file
+                with self.path.open("a", newline="", encoding="utf-8") as fh:
+                    fh.write(text)
+            else:
+                self._fh.write(text)
+                self._fh.flush()
         except OSError as exc:
             raise self._failed(exc) from None
         self._keep(first, A, evaluation, generation, wall_time, phys)
@@ -563,8 +577,11 @@ class EvaluationLog(EvaluationRows):
 
         typed = (
             self._kept_rows + len(A) <= self.MAX_KEPT_ROWS
+            and self._fh is not None  # opened by open(): the CSV holds exactly the kept batches
             and not evaluation.errors
+            and wall_time is not None
             and self._flight_metrics(evaluation.metrics)
+            and bool(np.isfinite(evaluation.metrics.rows).all())  # integers as the CSV has them (no empty field)
             and (phys is not None or self.physical is None)
             and (phys is None or bool(np.isfinite(phys[0]).all()))
         )
@@ -593,24 +610,29 @@ class EvaluationLog(EvaluationRows):
             import pyarrow.parquet as pq
         except ImportError:
             return None
+        import pyarrow.csv as pacsv
+
         out = self.path.with_suffix(".parquet")
-        table = self._kept_table() if self._kept else None
-        if table is None:
-            table = self.csv_table()
+        try:
+            table = self._kept_table() if self._kept else self.csv_table()
+        except (pa.ArrowException, OverflowError, ValueError) as exc:  # e.g. a seed beyond int64: let pyarrow type it
+            warnings.warn(f"{os.fspath(out)}: columns typed by pyarrow ({exc})", RuntimeWarning, stacklevel=2)
+            table = pacsv.read_csv(self.path)
         # dictionary-encode the labels only: trying it on every column of unique floats tripled the write time
         strings = [f.name for f in table.schema if pa.types.is_string(f.type)]
         pq.write_table(table, out, use_dictionary=strings)
         return out
 
     def arrow_schema(self) -> Any:
-        """The Parquet copy's column types: integers, floats, booleans and texts by column; a metric this log
-        does not know (a user objective's) is left to pyarrow to infer from the CSV (``None`` in the map)."""
+        """The Parquet copy's column types: integers, floats, booleans and texts by column. The metrics are typed
+        when they are exactly one flight's (``Flight.metrics``); any other objective's (a mean over scenario flights,
+        a user's) are left to pyarrow to infer from the CSV (``None`` in the map)."""
         import pyarrow as pa
 
         known = {"evaluation": pa.int64(), "generation": pa.int64(), "wall_time": pa.float64(),
                  "fitness": pa.float64(), "error": pa.string()}  # fmt: skip
         flight = sys.modules.get("quadmpc_env.flight")
-        if flight is not None:
+        if flight is not None and self._flight_columns():
             for m in flight.METRIC_NAMES:
                 kind = {"crashed": pa.bool_(), "crash_reason": pa.string(), "scenario": pa.string(),
                         "scenario_seed": pa.int64()}.get(m)  # fmt: skip

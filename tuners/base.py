@@ -579,11 +579,16 @@ def _json_safe(value: Any, what: str) -> Any:
     raise TunerError(f"{what}: {value!r} is not JSON-safe (options must be numbers, strings, lists or dicts)")
 
 
+def _bits(A: FloatArray) -> IntArray:
+    """The bit patterns of a float64 array (-0.0 is not 0.0, a NaN equals itself), as the byte lookup compares."""
+    return np.ascontiguousarray(A, dtype=np.float64).view(np.int64)
+
+
 def _match_rows(asked: FloatArray, told: FloatArray) -> tuple[IntArray, list[int]]:
     """Index of each told row in ``asked`` (exact equality, each asked row used once) and the unmatched rows."""
     m = len(told)
-    if m <= len(asked) and np.array_equal(asked[:m], told):  # the usual tell: the batch, or a prefix, as asked
-        return np.arange(m, dtype=np.int64), []
+    if told.shape[1:] == asked.shape[1:] and m <= len(asked) and np.array_equal(_bits(asked[:m]), _bits(told)):
+        return np.arange(m, dtype=np.int64), []  # the usual tell: the batch, or a prefix, as asked (bit for bit)
     slots: dict[bytes, list[int]] = {}
     for i in range(len(asked) - 1, -1, -1):  # reversed so pop() hands out the lowest index first
         slots.setdefault(asked[i].tobytes(), []).append(i)

@@ -119,3 +119,14 @@ def test_told_rows_are_matched_to_the_asked_batch_lowest_index_first() -> None:
     ):
         got, bad = _match_rows(asked, told)
         assert bad == foreign and (index is None or got.tolist() == index)
+
+
+def test_told_rows_with_negative_zero_match_bit_for_bit_on_both_paths() -> None:
+    import numpy as np
+
+    from tuners.base import _match_rows
+
+    asked = np.array([[-0.0, 0.5], [0.25, 0.5]])
+    assert _match_rows(asked, asked.copy())[1] == [] and _match_rows(asked, asked[::-1].copy())[1] == []
+    told = asked + 0.0  # -0.0 -> 0.0: a different row, bit for bit, on the fast path as on the slow one
+    assert _match_rows(asked, told)[1] == [0] and _match_rows(asked, told[::-1].copy())[1] == [1]

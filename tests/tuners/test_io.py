@@ -274,3 +274,97 @@ def test_flight_log_parquet_from_kept_batches_equals_the_csv_read_back(tmp_path:
     assert log3._kept is None
     t3 = pq.read_table(log3.finish())
     assert t3.schema.equals(table.schema) and t3.column("error").to_pylist() == ["E: boom"]
+
+
+def test_flight_log_parquet_of_other_objectives_is_typed_by_pyarrow(tmp_path: Path) -> None:
+    """Only one flight's metrics get the flight metric types: a multi-scenario objective's columns are means
+    (steps 50.0) and a user objective's are its own (a 'steps' of 2.5); their Parquet copies used to fail the run
+    at its end (ArrowInvalid: CSV conversion error to int64), losing the result. Batches the table cannot hold
+    exactly (a non-finite integer result, no wall time) are read back from the CSV instead."""
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from quadmpc_env import FlightConfig, fly_batch
+    from quadmpc_env.closed_loop import RESULT_NAMES
+    from tuners import make_tuner, tune
+    from tuners._io import EvaluationLog
+    from tuners.objective import Evaluation, FlightObjective
+    from tuners.run import evaluation_log
+
+    obj = FlightObjective("spiral", duration=0.3, scenarios="windy", scenario_seeds=[1, 2])
+    res = tune(make_tuner("random", batch_size=4, seed=1), obj, 8, flight_log=tmp_path / "m.flights.csv")
+    table = pq.read_table(tmp_path / "m.flights.parquet")
+    assert res.evaluations == 8 and table.num_rows == 8 and table.schema.field("steps").type == pa.float64()
+    assert set(table.column("scenario").to_pylist()) == {"windy"}
+
+    user = EvaluationLog(tmp_path / "u.csv", 2, metric_names=("steps", "status"))
+    user.open(0)
+    user.append(0, np.zeros((1, 2)), Evaluation(fitness=np.ones(1), metrics=({"steps": 2.5, "status": "ok"},)), 0, 1.0)
+    t = pq.read_table(user.finish())
+    assert t.column("steps").to_pylist() == [2.5] and t.column("status").to_pylist() == ["ok"]
+
+    cfg = FlightConfig(duration=0.3)
+    log = evaluation_log(tmp_path / "n.flights.csv", 28, FlightObjective("spiral", cfg))
+    X = np.random.default_rng(0).uniform(0, 1, (3, 28))
+    rows = fly_batch(X, "spiral", cfg).rows.copy()
+    rows[1, RESULT_NAMES.index("qp_fallbacks")] = np.nan
+    from quadmpc_env.flight import BatchMetrics
+
+    log.open(0)
+    log.append(0, X, Evaluation(fitness=rows[:, 0].copy(), metrics=BatchMetrics(rows, cfg)), 0, 1.0)
+    assert log._kept is None  # NaN in an integer column: the copy is read from the CSV
+    assert pq.read_table(log.finish()).column("qp_fallbacks").to_pylist()[1] is None
+    log2 = evaluation_log(tmp_path / "w.flights.csv", 28, FlightObjective("spiral", cfg))
+    log2.open(0)
+    good = BatchMetrics(fly_batch(X, "spiral", cfg).rows, cfg)
+    log2.append(0, X, Evaluation(fitness=good.rows[:, 0].copy(), metrics=good), 0, None)  # type: ignore[arg-type]
+    assert log2._kept is None and pq.read_table(log2.finish()).column("wall_time").to_pylist() == [None] * 3
+
+
+def test_flight_log_appended_without_open_leaves_no_file_open(tmp_path: Path) -> None:
+    import gc
+    import warnings
+
+    import numpy as np
+
+    from tuners._io import EvaluationLog
+    from tuners.objective import Evaluation
+
+    log = EvaluationLog(tmp_path / "a.csv", 1)
+    ev = Evaluation(fitness=np.ones(1))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ResourceWarning)
+        log.append(0, np.zeros((1, 1)), ev, 0, 1.0)
+        log.append(1, np.zeros((1, 1)), ev, 0, 1.0)
+        assert log._fh is None
+        del log
+        gc.collect()
+    assert (tmp_path / "a.csv").read_bytes().count(b"\r\n") == 2
+
+
+def test_changed_flight_metrics_survive_pickling_concat_and_reach_the_log(tmp_path: Path) -> None:
+    """A BatchMetrics dict that was handed out (and maybe changed) is kept through pickling (process and Ray
+    workers), copies and concatenation, and the log then formats from the dicts, not from the rows."""
+    import copy
+    import pickle
+
+    import numpy as np
+
+    from tuners.objective import Evaluation, FlightObjective
+    from tuners.run import evaluation_log
+
+    obj = FlightObjective("spiral", duration=0.3)
+    X = np.random.default_rng(1).uniform(0, 1, (3, 28))
+    ev = obj.evaluate(X)
+    ev.metrics[1]["rmse"] = -1.0
+    for other in (
+        pickle.loads(pickle.dumps(ev)).metrics,
+        copy.deepcopy(ev.metrics),
+        Evaluation.concat([ev, ev]).metrics,
+    ):
+        assert other[1]["rmse"] == -1.0
+    log = evaluation_log(tmp_path / "c.flights.csv", 28, obj)
+    assert log._flight_metrics_text(ev.metrics) is None  # a dict was handed out: formatted from the dicts
+    assert log.csv_text(0, X, ev, 0, 1.0).splitlines()[1].split(",")[log.columns.index("rmse")] == "-1.0"
+    assert log._flight_metrics_text(obj.evaluate(X).metrics) is not None
