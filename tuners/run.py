@@ -518,7 +518,12 @@ def _tune(
             ex.close()
         raise
     if log is not None:
-        log.open(keep=run.evaluations)
+        try:
+            log.open(keep=run.evaluations)
+        except BaseException:
+            if own_executor:
+                ex.close()
+            raise
     t0 = time.perf_counter()
     prior_wall = run.wall_time
     start_evals = run.evaluations
