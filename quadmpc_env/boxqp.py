@@ -73,26 +73,12 @@ def cholesky(A: FloatArray, n: int, L: FloatArray) -> bool:
 
 
 @inline_kernel
-def cholesky_solve(L: FloatArray, b: FloatArray, n: int, y: FloatArray) -> None:
-    """Solve ``L L' y = b`` (first ``n`` entries) by forward and back substitution."""
+def cholesky_solve(L: FloatArray, b: FloatArray, sign: float, n: int, y: FloatArray) -> None:
+    """Solve ``L L' y = sign * b`` (first ``n`` entries) by forward and back substitution. ``sign`` is 1.0 or
+    -1.0, both exact: ``sign = -1.0`` with ``b = f`` is the unconstrained minimizer ``y = -H^{-1} f`` without a
+    buffer for ``-f``."""
     for i in range(n):
-        t = b[i]
-        for k in range(i):
-            t -= L[i, k] * y[k]
-        y[i] = t / L[i, i]
-    for i in range(n - 1, -1, -1):
-        t = y[i]
-        for k in range(i + 1, n):
-            t -= L[k, i] * y[k]
-        y[i] = t / L[i, i]
-
-
-@inline_kernel
-def unconstrained(L: FloatArray, f: FloatArray, n: int, y: FloatArray) -> None:
-    """The unconstrained minimizer ``y = -H^{-1} f`` from the factor ``L``: :func:`cholesky_solve` of ``-f``, the
-    same operations (without the buffer for ``-f``)."""
-    for i in range(n):
-        t = -f[i]
+        t = sign * b[i]
         for k in range(i):
             t -= L[i, k] * y[k]
         y[i] = t / L[i, i]
@@ -106,7 +92,8 @@ def unconstrained(L: FloatArray, f: FloatArray, n: int, y: FloatArray) -> None:
 @inline_kernel
 def unconstrained_pair(L: FloatArray, f1: FloatArray, f2: FloatArray, n: int, y1: FloatArray, y2: FloatArray) -> None:
     """The unconstrained minimizers ``y = -H^{-1} f`` of two QPs with one factor ``L``: both triangular solves in one
-    pass (two independent chains, so each hides the other's division latency), each exactly :func:`cholesky_solve`."""
+    pass (two independent chains, so each hides the other's division latency), each exactly :func:`cholesky_solve`
+    with ``sign = -1.0``."""
     for i in range(n):
         t1 = -f1[i]
         t2 = -f2[i]
@@ -156,11 +143,8 @@ def solve_box_qp_factored(
     n = f.shape[0]
     if not factored:
         return _not_positive_definite(lb, ub, x)
-    rhs = work[0]
     y = work[1]
-    for i in range(n):
-        rhs[i] = -f[i]
-    cholesky_solve(L, rhs, n, y)
+    cholesky_solve(L, f, -1.0, n, y)
     return solve_box_qp_from(H, y, f, lb, ub, x, work, mwork, iwork)
 
 
@@ -184,7 +168,7 @@ def solve_box_qps(
     """One or two box QPs with one Hessian ``H`` and its factor ``L``: ``qs`` is (m, 5, n), m = 2 for the planar
     MPC's x and y problems, m = 1 for the altitude MPC's problem; each ``qs[j]`` has the rows of :data:`QP_ROWS`.
 
-    The unconstrained minimizers come from one pass (:func:`unconstrained_pair`; :func:`unconstrained` for one QP);
+    The unconstrained minimizers come from one pass (:func:`unconstrained_pair`; :func:`cholesky_solve` for one QP);
     each QP then continues as :func:`solve_box_qp_from` does, with the first active-set iteration inline for the
     usual faces (:func:`face_step`, the same arithmetic).
     Returns the solve counts of ``qs[0]`` and ``qs[m - 1]`` (-1: see :func:`solve_box_qp_factored`); the results
@@ -201,7 +185,7 @@ def solve_box_qps(
     if m == 2:
         unconstrained_pair(L, q1[_F], q2[_F], n, q1[_Y0], q2[_Y0])
     else:
-        unconstrained(L, q1[_F], n, q1[_Y0])
+        cholesky_solve(L, q1[_F], -1.0, n, q1[_Y0])
     s1 = 1
     s2 = 1
     for j in range(m):  # one copy to compile, not two
@@ -374,7 +358,7 @@ def active_set(
                     A[a, b] = H[i, free[b]]
             if not cholesky(A, nf, Lf):
                 return -1
-            cholesky_solve(Lf, rhs, nf, y)
+            cholesky_solve(Lf, rhs, 1.0, nf, y)
             solves += 1
             # largest step alpha in (0, 1] from x_F towards y that stays in the box
             alpha = 1.0
@@ -470,7 +454,6 @@ __all__ = [
     "solve_box_qp_factored",
     "solve_box_qp_from",
     "solve_box_qps",
-    "unconstrained",
     "unconstrained_pair",
     "worst_multiplier",
 ]
