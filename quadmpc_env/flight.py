@@ -193,6 +193,19 @@ class BatchMetrics(Sequence[dict[str, Any]]):
     def __repr__(self) -> str:
         return f"BatchMetrics({len(self)} flights)"
 
+    def labels(self) -> dict[str, list[Any]]:
+        """Per flight, the metrics that are not result columns, as :func:`metrics_from_row` gives them, without
+        building the dicts: ``status``, ``crashed``, ``crash_reason``, ``scenario``, ``scenario_seed``."""
+        status = self.rows[:, R_STATUS].astype(np.int64).tolist()
+        pairs = (
+            [scenario_label(None)] * len(status) if self.scenarios is None else [*map(scenario_label, self.scenarios)]
+        )
+        names, seeds = [p[0] for p in pairs], [p[1] for p in pairs]
+        return {
+            "status": status, "crashed": [s != S_OK for s in status], "crash_reason": list(map(crash_reason, status)),
+            "scenario": names, "scenario_seed": seeds,
+        }  # fmt: skip
+
     def untouched(self) -> bool:
         """Whether no flight's dict has been handed out yet (so none can have been changed)."""
         return all(d is None for d in self._built)
@@ -238,12 +251,21 @@ def metrics_from_row(row: FloatArray, config: FlightConfig, scenario: Scenario |
             d[name] = int(d[name])
     status = d["status"]
     d["crashed"] = status != S_OK
-    d["crash_reason"] = STATUS_REASONS.get(status, f"status {status}")
+    d["crash_reason"] = crash_reason(status)
     d["crash_time"] = values[R_CRASH_TIME] if status != S_OK else None
     d["sample_period"] = config.sample_period
-    d["scenario"] = "nominal" if scenario is None else scenario.name
-    d["scenario_seed"] = 0 if scenario is None else scenario.seed
+    d["scenario"], d["scenario_seed"] = scenario_label(scenario)
     return d
+
+
+def crash_reason(status: int) -> str:
+    """The ``crash_reason`` metric of a flight that ended with ``status`` (``''`` for a completed flight)."""
+    return STATUS_REASONS.get(status, f"status {status}")
+
+
+def scenario_label(scenario: Scenario | None) -> tuple[str, int]:
+    """The ``scenario`` and ``scenario_seed`` metrics of a flight flown under ``scenario`` (None: ``nominal``, 0)."""
+    return ("nominal", 0) if scenario is None else (scenario.name, scenario.seed)
 
 
 def resolve_scenario(scenario: ScenarioLike) -> Scenario | None:
@@ -560,10 +582,12 @@ __all__ = [
     "Recording",
     "ScenarioLike",
     "batch_scenarios",
+    "crash_reason",
     "fly",
     "fly_batch",
     "metrics_from_row",
     "prepare",
     "resolve_scenario",
     "scenario_arrays",
+    "scenario_label",
 ]

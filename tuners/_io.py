@@ -312,8 +312,11 @@ class EvaluationRows:
         import numpy as np
 
         A = np.ascontiguousarray(X, dtype=np.float64)
-        phys = self.physical_array(A) if self.names and self.physical_array is not None and len(A) else None
-        return self._csv_text(first, A, evaluation, generation, wall_time, phys)
+        return self._csv_text(first, A, evaluation, generation, wall_time, self._physical(A))
+
+    def _physical(self, A: Any) -> Any:
+        """:attr:`physical_array` of the rows ``A`` (one decode of the batch), or None without it."""
+        return self.physical_array(A) if self.names and self.physical_array is not None and len(A) else None
 
     def _csv_text(self, first: int, A: Any, evaluation: Any, generation: int, wall_time: float, phys: Any) -> str:
         """:meth:`csv_text` of the contiguous float rows ``A``, ``phys`` their :attr:`physical_array` (or None)."""
@@ -370,29 +373,22 @@ class EvaluationRows:
         for other metrics, or when this log's metric columns are not exactly the flight metrics."""
         if not self._flight_metrics(metrics):
             return None
-        import numpy as np
 
         flight = sys.modules["quadmpc_env.flight"]
-        from quadmpc_env.closed_loop import R_CRASH_TIME, R_STATUS, RESULT_NAMES, S_OK, STATUS_REASONS
+        from quadmpc_env.closed_loop import R_CRASH_TIME, RESULT_NAMES
 
         R = metrics.rows
-        n = len(R)
+        labels = metrics.labels()
         before = [j for j in range(R_CRASH_TIME) if RESULT_NAMES[j] not in _OWN_COLUMNS]  # fitness has its column
         after = list(range(R_CRASH_TIME + 1, len(RESULT_NAMES)))
-        status = R[:, R_STATUS].astype(np.int64).tolist()
-        crashed = [s != S_OK for s in status]
-        crash_time = [float_text(t) if c else "" for t, c in zip(R[:, R_CRASH_TIME].tolist(), crashed, strict=True)]
-        if metrics.scenarios is None:
-            scenario, seed = ["nominal"] * n, ["0"] * n
-        else:
-            scenario = [_csv_field("nominal" if sc is None else sc.name) for sc in metrics.scenarios]
-            seed = ["0" if sc is None else str(sc.seed) for sc in metrics.scenarios]
+        crash_time = R[:, R_CRASH_TIME].tolist()
         columns = [
-            _typed_texts(R[:, before], [RESULT_NAMES[j] in flight.INTEGER_RESULTS for j in before]), crash_time,
+            _typed_texts(R[:, before], [RESULT_NAMES[j] in flight.INTEGER_RESULTS for j in before]),
+            [float_text(t) if c else "" for t, c in zip(crash_time, labels["crashed"], strict=True)],
             _typed_texts(R[:, after], [RESULT_NAMES[j] in flight.INTEGER_RESULTS for j in after]),
-            ["True" if c else "False" for c in crashed],
-            [_csv_field(STATUS_REASONS.get(s, f"status {s}")) for s in status],
-            [_csv_field(metrics.config.sample_period)] * n, scenario, seed,
+            ["True" if c else "False" for c in labels["crashed"]],
+            _label_texts(labels["crash_reason"]), [_csv_field(metrics.config.sample_period)] * len(R),
+            _label_texts(labels["scenario"]), _label_texts(labels["scenario_seed"]),
         ]  # fmt: skip
         return [",".join(r) for r in zip(*columns, strict=True)]
 
@@ -445,6 +441,13 @@ def _typed_texts(V: Any, as_int: Sequence[bool]) -> list[str]:
     if not pieces:
         return [""] * len(V)
     return [",".join(r) for r in zip(*pieces, strict=True)]
+
+
+def _label_texts(values: Sequence[Any]) -> list[str]:
+    """:func:`_csv_field` of every value of a column of few distinct labels (a reason, a scenario, a seed), each
+    distinct value formatted once."""
+    texts = {v: _csv_field(v) for v in set(values)}
+    return [texts[v] for v in values]
 
 
 def _column_text(values: Sequence[Any]) -> list[str]:
@@ -556,7 +559,7 @@ class EvaluationLog(EvaluationRows):
         import numpy as np
 
         A = np.ascontiguousarray(X, dtype=np.float64)
-        phys = self.physical_array(A) if self.names and self.physical_array is not None and len(A) else None
+        phys = self._physical(A)
         text = self._csv_text(first, A, evaluation, generation, wall_time, phys)
         try:
             if self._fh is None:  # appended without open() (or after close()): to the end of the file
@@ -662,7 +665,7 @@ class EvaluationLog(EvaluationRows):
         import numpy as np
         import pyarrow as pa
 
-        from quadmpc_env.closed_loop import R_STATUS, RESULT_NAMES, S_OK, STATUS_REASONS
+        from quadmpc_env.closed_loop import RESULT_NAMES
 
         flight = sys.modules["quadmpc_env.flight"]
         kept = self._kept or []
@@ -672,9 +675,11 @@ class EvaluationLog(EvaluationRows):
             return np.repeat(np.array(values, dtype=dtype), n)
 
         R = np.concatenate([b.metrics.rows for b in kept])
-        status = R[:, R_STATUS].astype(np.int64)
-        crashed = status != S_OK
-        scenarios = [s for b in kept for s in (b.metrics.scenarios or (None,) * len(b.X))]
+        labels: dict[str, list[Any]] = {}
+        for b in kept:
+            for k, v in b.metrics.labels().items():
+                labels.setdefault(k, []).extend(v)
+        crashed = np.array(labels["crashed"], dtype=np.bool_)
         cols: dict[str, Any] = {
             "evaluation": np.concatenate([np.arange(b.first, b.first + len(b.X), dtype=np.int64) for b in kept]),
             "generation": each([b.generation for b in kept], np.int64),
@@ -683,10 +688,10 @@ class EvaluationLog(EvaluationRows):
             "error": [""] * len(R),
             "crash_time": pa.array(R[:, RESULT_NAMES.index("crash_time")], mask=~crashed),
             "crashed": crashed,
-            "crash_reason": [STATUS_REASONS.get(s, f"status {s}") for s in status.tolist()],
+            "crash_reason": labels["crash_reason"],
             "sample_period": each([b.metrics.config.sample_period for b in kept], np.float64),
-            "scenario": ["nominal" if s is None else s.name for s in scenarios],
-            "scenario_seed": np.array([0 if s is None else s.seed for s in scenarios], dtype=np.int64),
+            "scenario": labels["scenario"],
+            "scenario_seed": labels["scenario_seed"],
         }
         for j, name in enumerate(RESULT_NAMES):
             cols.setdefault(name, R[:, j].astype(np.int64) if name in flight.INTEGER_RESULTS else R[:, j])
