@@ -513,17 +513,12 @@ def _tune(
             run = _restore(path, tuner, budget, objective_desc, extend)
         elif tuner.evaluations:
             raise ProtocolError(f"tune() needs a fresh tuner (this one has {tuner.evaluations} evaluations) or resume")
-    except BaseException:
+        if log is not None:
+            log.open(keep=run.evaluations)
+    except BaseException:  # nothing flown yet: the executor this run made is closed
         if own_executor:
             ex.close()
         raise
-    if log is not None:
-        try:
-            log.open(keep=run.evaluations)
-        except BaseException:
-            if own_executor:
-                ex.close()
-            raise
     t0 = time.perf_counter()
     prior_wall = run.wall_time
     start_evals = run.evaluations
