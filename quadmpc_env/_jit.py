@@ -26,7 +26,9 @@ engine's flight kernel), compiled with its Python entry point and cached. An :fu
 steps of a control period) is inlined into its compiled callers by numba itself, so it costs no compilation
 of its own. An :func:`announced_entry_kernel` (the flight kernels) says on stderr, once per process, when its
 first call has to compile instead of loading from the cache; while that first call runs, Python's cyclic garbage
-collector is paused (its passes over the compiler's short-lived objects were about 15 % of a cold compile).
+collector is paused (its passes over the compiler's short-lived objects were about 15 % of a cold compile). With
+``helped=True`` (the compiled engine's flight kernels) that compile hands some of the kernels it calls to a second
+process on the machine's other core (:mod:`quadmpc_env._compile_helper`).
 
 No ``fastmath``: results must be bit-identical across call sites, thread counts and both engines. Division
 follows IEEE (``error_model="numpy"``: x / 0 is inf or nan, not ``ZeroDivisionError``): every divisor of the
@@ -62,20 +64,18 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 #: Seconds after which a first call of an announced entry kernel is taken to be compiling (a cache load is faster).
 COMPILE_NOTICE_AFTER = 1.0
-#: The cold compile of the flight engine on a 2-core machine, for the notice (``quadmpc bench`` measures it).
+#: A kernel's cold compile for the notice when its kernel gives none (``quadmpc bench`` measures the flight's).
 COMPILE_ESTIMATE_S = 8
 _announced: set[str] = set()
 _announce_lock = threading.Lock()
 
 
-def _announce(what: str) -> None:
+def _announce(what: str, estimate_s: float = COMPILE_ESTIMATE_S) -> None:
     with _announce_lock:
         if what in _announced:
             return
         _announced.add(what)
-    sys.stderr.write(
-        f"quadmpc: compiling {what} once, about {COMPILE_ESTIMATE_S} s; later runs load it from the cache\n"
-    )
+    sys.stderr.write(f"quadmpc: compiling {what} once, about {estimate_s:g} s; later runs load it from the cache\n")
     sys.stderr.flush()
 
 
@@ -152,7 +152,9 @@ if DISABLE_JIT:
     def inline_kernel(func: F) -> F:
         return func
 
-    def announced_entry_kernel(what: str) -> Callable[[F], F]:
+    def announced_entry_kernel(
+        what: str, helped: bool = False, estimate_s: float = COMPILE_ESTIMATE_S
+    ) -> Callable[[F], F]:
         return lambda func: func
 
 else:
@@ -206,10 +208,12 @@ else:
     class AnnouncedKernel:
         """An entry kernel whose first call says on stderr, once, when it has to compile rather than load."""
 
-        def __init__(self, func: Callable[..., Any], what: str) -> None:
+        def __init__(self, func: Callable[..., Any], what: str, helped: bool, estimate_s: float) -> None:
             self.dispatcher = numba.njit(**_ENTRY)(func)
             self.py_func = func
             self.what = what
+            self.helped = helped
+            self.estimate_s = estimate_s
             self._first = True
             functools.update_wrapper(self, func)
 
@@ -218,15 +222,22 @@ else:
                 return self.dispatcher(*args)
             # Loading from the cache takes a fraction of a second; a first call still running after
             # COMPILE_NOTICE_AFTER seconds is compiling.
-            timer = threading.Timer(COMPILE_NOTICE_AFTER, _announce, (self.what,))
+            timer = threading.Timer(COMPILE_NOTICE_AFTER, _announce, (self.what, self.estimate_s))
             timer.daemon = True
             timer.start()
             try:
-                with _collector_paused():
+                with _collector_paused(), self._helper():
                     return self.dispatcher(*args)
             finally:
                 timer.cancel()
                 self._first = False
+
+        def _helper(self) -> contextlib.AbstractContextManager[None]:
+            if not self.helped:
+                return contextlib.nullcontext()
+            from quadmpc_env._compile_helper import helping
+
+            return helping(self.dispatcher)
 
     _gc_lock = threading.Lock()
     _gc_pausers = [0, False]  # first calls in progress; whether the collector was enabled before the first
@@ -252,9 +263,11 @@ else:
                 if _gc_pausers[0] == 0 and _gc_pausers[1]:
                     gc.enable()
 
-    def announced_entry_kernel(what: str) -> Callable[[F], F]:
+    def announced_entry_kernel(
+        what: str, helped: bool = False, estimate_s: float = COMPILE_ESTIMATE_S
+    ) -> Callable[[F], F]:
         def wrap(func: F) -> F:
-            return cast(F, AnnouncedKernel(func, what))
+            return cast(F, AnnouncedKernel(func, what, helped, estimate_s))
 
         return wrap
 

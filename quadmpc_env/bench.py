@@ -172,19 +172,28 @@ print(json.dumps({{"import_s": t1 - t0, "first_flight_s": t2 - t1}}))
 def startup(reference: Path | None, reps: int = 2) -> dict[str, Any]:
     """Cold and cached start of fresh processes, the project's alternating with the reference's.
 
-    Project, empty cache (a fresh ``NUMBA_CACHE_DIR``): import, the first ``fly`` (compiles), then the first
-    ``fly_batch`` (threaded and serial), ``env.step`` and vector-env step in the same process (they must load
-    nothing new). Project, filled cache: import and first flight. Reference: its first flight compiled without
+    Project, empty cache (a fresh ``NUMBA_CACHE_DIR``): import, the first ``fly`` (compiles, with the compile
+    helper of ``_compile_helper`` where it is enabled), then the first ``fly_batch`` (threaded and serial),
+    ``env.step`` and vector-env step in the same process (they must load nothing new); the same first flight
+    compiled in its own process alone (``QUADMPC_COMPILE_HELPER=0``). Project, filled cache: import and first
+    flight. Reference: its first flight compiled without
     its cache (``PP_NUMBA_CACHE=0``). Each figure is the best of ``reps`` (medians too).
     """
+    from quadmpc_env import _compile_helper
+
     proj: list[dict[str, Any]] = []
+    single: list[dict[str, Any]] = []
     warm: list[dict[str, Any]] = []
     ref: list[dict[str, Any]] = []
     for _ in range(reps):
         with tempfile.TemporaryDirectory() as cache:
             env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+            env.pop(_compile_helper.ENV, None)
             proj.append(_python(_PROJECT_START.replace("{others}", "True"), env))
             warm.append(_python(_PROJECT_START.replace("{others}", "False"), env))
+        with tempfile.TemporaryDirectory() as cache:
+            env = dict(os.environ, NUMBA_CACHE_DIR=cache, **{_compile_helper.ENV: "0"})
+            single.append(_python(_PROJECT_START.replace("{others}", "False"), env))
         if reference is not None:
             ref.append(_python(_REFERENCE_START.format(ref=str(reference)), dict(os.environ, PP_NUMBA_CACHE="0")))
 
@@ -195,7 +204,13 @@ def startup(reference: Path | None, reps: int = 2) -> dict[str, Any]:
         out["import_and_first_flight_s"] = min(r["import_s"] + r["first_flight_s"] for r in runs)
         return out
 
-    res: dict[str, Any] = {"reps": reps, "cold": summary(proj), "cached": summary(warm)}
+    res: dict[str, Any] = {
+        "reps": reps,
+        "cold": summary(proj),
+        "cold_one_process": summary(single),
+        "cached": summary(warm),
+        "compile_helper": _compile_helper.enabled(),
+    }
     res["cold"]["announced"] = all("compiling the flight engine once" in r["stderr"] for r in proj)
     res["cached"]["silent"] = not any("compiling" in r["stderr"] for r in warm)
     if ref:

@@ -35,6 +35,8 @@ def test_bench_quick_reports_every_figure(tmp_path: Path, capsys: pytest.Capture
     assert s["cold"]["first_flight_s"] > s["cached"]["first_flight_s"]
     assert s["cold"]["announced"] and s["cached"]["silent"]
     assert {"then_fly_batch_s", "then_env_step_s", "then_vector_env_step_s"} <= set(s["cold"])
+    assert s["cold_one_process"]["first_flight_s"] > s["cached"]["first_flight_s"]  # the compile without the helper
+    assert "compiled in its own process alone (QUADMPC_COMPILE_HELPER=0)" in text
     t = r["tune"][0]
     assert t["flights"] == 300 and t["tune_flights_per_s"] > 0 and t["fly_batch_flights_per_s"] > 0
     assert t["overhead_without_flight_log"] > -1.0 and "without the per-flight log (--no-flight-log)" in text
