@@ -15,20 +15,26 @@ signature). On the 2-core machine of ``quadmpc bench`` this took the cold first 
 with imports; the kernels the helper cannot take (the flight loop's own lowering and LLVM's optimization of the
 whole module, about 2.5 s, and the solver's own body) stay in this process.
 
-Nothing depends on the helper: if it cannot start, fails or is late (:data:`WAIT_LIMIT_S`), or if a kernel's
-signature here no longer matches the one the flight kernel asks for, this process compiles the kernel itself,
-as it would without a helper; a cached kernel is the same machine code whichever process wrote it. The signatures
-are written out (:func:`jobs`); a test compiles the flight kernel cold with the helper and checks that this
-process compiled none of them and flies the same flights.
+Nothing depends on the helper: if it cannot start, fails or is late (:data:`WAIT_LIMIT_S` after its start, once
+for all its kernels), or if a kernel's signature here no longer matches the one the flight kernel asks for, this
+process compiles the kernel itself, as it would without a helper; a cached kernel is the same machine code
+whichever process wrote it. When the first flight's compile ends, a helper still running is stopped. The
+signatures are written out (:func:`jobs`); a test compiles the flight kernel cold with the helper and checks that
+this process compiled none of them and flies the same flights. (The realism kernel calls all of them but the
+ideal plant's state derivative; a process whose first flight is a realistic one has the helper compile that one
+for its later ideal flights.)
 
-The helper is used only for a process's first compile, on a machine with more than one core, in a process that
-is not itself a ``multiprocessing`` worker (a pool's workers already share the cores), and not with
+The helper is used only for a process's first compile, with more than one core this process may run on, in a
+process that is not itself a worker of this project's executors (``multiprocessing`` pools and Ray tasks switch
+it off: their workers already share the cores), not in a frozen application, and not with
 ``QUADMPC_COMPILE_HELPER=0``.
 """
 
 from __future__ import annotations
 
+import atexit
 import base64
+import contextlib
 import gc
 import multiprocessing
 import os
@@ -36,18 +42,20 @@ import pickle
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from pathlib import Path
 from typing import Any
 
 #: Environment switch: ``0`` compiles in the flight's own process only.
 ENV = "QUADMPC_COMPILE_HELPER"
-#: Seconds this process waits for the helper's word on one kernel before compiling it itself.
+#: Seconds, from the helper's start, after which this process stops waiting for it and compiles what it still needs
+#: itself (the helper is then stopped). Its work takes about 2 s on the 2-core machine of ``quadmpc bench``.
 WAIT_LIMIT_S = 60.0
 
 _started = False
 _start_lock = threading.Lock()
+_helper: _Helper | None = None
 
 
 def jobs(flight_args: tuple[Any, ...]) -> list[tuple[str, Any, tuple[Any, ...]]]:
@@ -72,33 +80,59 @@ def jobs(flight_args: tuple[Any, ...]) -> list[tuple[str, Any, tuple[Any, ...]]]
     ]
 
 
+def _usable_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))  # the cores this process may run on (taskset, cgroups' cpusets)
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
 def enabled() -> bool:
-    """Whether a compile may start the helper (see the module docstring)."""
+    """Whether a compile may start the helper (see the module docstring): not switched off, more than one usable
+    core, not a ``multiprocessing`` worker, and an interpreter that can run ``-c`` (not a frozen application)."""
     return (
         os.environ.get(ENV, "1") != "0"
-        and (os.cpu_count() or 1) > 1
+        and _usable_cores() > 1
         and multiprocessing.parent_process() is None
         and bool(sys.executable)
+        and not getattr(sys, "frozen", False)
     )
 
 
+def started() -> bool:
+    """Whether this process started a helper (its first compile did)."""
+    return _helper is not None
+
+
 class _Helper:
-    """The helper process, seen from the compiling one: ``compile`` of each job's dispatcher waits for the
-    helper's word on it (or its end) before numba's own ``compile`` runs, which then finds it in the cache."""
+    """The helper process, seen from the compiling one.
+
+    Each job's dispatcher gets a ``compile`` that, the first time it is asked for a signature it does not hold,
+    waits for the helper's word on its kernel (or the helper's end, or the deadline) and then calls numba's own
+    ``compile``, which finds the kernel in the cache. numba asks once per call site and typing pass, so the wait
+    happens at most once per kernel; at the deadline every wait ends, the helper is stopped, and the dispatchers get
+    numba's own method back (so do they when the helper ends, and in a forked child, which has no reader).
+    """
 
     def __init__(self, proc: subprocess.Popen[str], names_and_dispatchers: list[tuple[str, Any]]) -> None:
         self.proc = proc
+        self.pid = os.getpid()
+        self.deadline = time.monotonic() + WAIT_LIMIT_S
         self.ready = {name: threading.Event() for name, _ in names_and_dispatchers}
         self.dispatchers = [d for _, d in names_and_dispatchers]
-        for name, d in names_and_dispatchers:
-            d.compile = self._waiting(self.ready[name], d.compile)
+        self._released = threading.Lock()
         threading.Thread(target=self._read, name="quadmpc-compile-helper", daemon=True).start()
+        for name, d in names_and_dispatchers:
+            d.compile = self._waiting(self.ready[name], d)
 
-    @staticmethod
-    def _waiting(ready: threading.Event, compile_: Any) -> Any:
+    def _waiting(self, ready: threading.Event, dispatcher: Any) -> Any:
+        own = type(dispatcher).compile.__get__(dispatcher)
+
         def compile(sig: Any) -> Any:
-            ready.wait(WAIT_LIMIT_S)
-            return compile_(sig)
+            wait = not ready.is_set() and os.getpid() == self.pid and not _holds(dispatcher, sig)
+            if wait and not ready.wait(max(0.0, self.deadline - time.monotonic())):
+                self.stop()  # late: this process compiles the rest itself
+            return own(sig)
 
         return compile
 
@@ -113,36 +147,85 @@ class _Helper:
         except (OSError, ValueError):
             pass
         finally:
-            for event in self.ready.values():
-                event.set()
-            for d in self.dispatchers:
-                d.__dict__.pop("compile", None)  # numba's own method again
+            self._release()
             if out is not None:
                 out.close()
             self.proc.wait()
 
+    def _release(self) -> None:
+        """End every wait and give the dispatchers numba's own ``compile`` back (idempotent)."""
+        with self._released:
+            for event in self.ready.values():
+                event.set()
+            for d in self.dispatchers:
+                d.__dict__.pop("compile", None)
+
+    def stop(self) -> None:
+        """End the waits and stop the helper if it still runs (its files are written whole or not at all: numba
+        writes a cache file under a temporary name and renames it). The reader reaps it."""
+        self._release()
+        if self.proc.poll() is None:
+            with contextlib.suppress(OSError):
+                self.proc.kill()
+
+
+def _holds(dispatcher: Any, sig: Any) -> bool:
+    """Whether ``dispatcher`` has an overload for ``sig`` in memory already (numba's compile returns it at once)."""
+    try:
+        from numba.core import sigutils
+
+        args, _ = sigutils.normalize_signature(sig)  # type: ignore[no-untyped-call]
+        return tuple(args) in dispatcher.overloads
+    except Exception:  # a signature numba's compile will refuse itself, or a stand-in dispatcher
+        return False
+
 
 def _start(flight_args: tuple[Any, ...]) -> None:
-    global _started
+    """Start the helper for a flight kernel compiled for ``flight_args`` (once per process; never raises: without
+    a helper this process compiles everything, as it would anyway)."""
+    global _started, _helper
     with _start_lock:
         if _started or not enabled():
             return
         _started = True
-    root = str(Path(__file__).resolve().parent.parent)  # the package this process imported, not another one
-    code = f"import sys; sys.path.insert(0, {root!r}); from quadmpc_env._compile_helper import child; child()"
+    proc: subprocess.Popen[str] | None = None
     try:
+        import numba
+
         todo = jobs(flight_args)
         data = base64.b64encode(pickle.dumps(tuple(flight_args))).decode()
+        # the package this process imported (its path as imported: numba names cache directories by it), and the
+        # cache directory numba took at import (os.environ may have changed since)
+        root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+        env = dict(os.environ)
+        cache_dir = getattr(numba.config, "CACHE_DIR", "")
+        if cache_dir:
+            env["NUMBA_CACHE_DIR"] = cache_dir
+        else:
+            env.pop("NUMBA_CACHE_DIR", None)
+        flags: list[str] = getattr(
+            subprocess, "_args_from_interpreter_flags", list
+        )()  # -E, -s, -I ... as multiprocessing does
+        code = f"import sys; sys.path.insert(0, {root!r}); from quadmpc_env._compile_helper import child; child()"
         proc = subprocess.Popen(
-            [sys.executable, "-c", code, data],
+            [sys.executable, *flags, "-c", code, data],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL,
+            env=env,
             text=True,
         )
-    except (OSError, ValueError, pickle.PicklingError):
-        return  # no helper: this process compiles everything
-    _Helper(proc, [(name, kernel.dispatcher) for name, kernel, _ in todo])
+        _helper = _Helper(proc, [(name, kernel.dispatcher) for name, kernel, _ in todo])
+        atexit.register(_helper.stop)
+    except Exception:  # no helper (and none left running): this process compiles everything
+        if proc is not None:
+            with contextlib.suppress(OSError):
+                proc.kill()
+            with contextlib.suppress(OSError, ValueError):
+                if proc.stdout is not None:
+                    proc.stdout.close()
+                proc.wait()
+        _helper = None
 
 
 @contextmanager
@@ -158,8 +241,12 @@ def helping(dispatcher: Any) -> Iterator[None]:
         def on_end(self, ev: Any) -> None:
             pass
 
-    with event.install_listener("numba:compile", Listener()):
-        yield
+    try:
+        with event.install_listener("numba:compile", Listener()):
+            yield
+    finally:
+        if _helper is not None:
+            _helper.stop()  # the compile is over: nothing is waited for any more (the helper was done, normally)
 
 
 def child() -> None:
@@ -171,4 +258,4 @@ def child() -> None:
         print(name, flush=True)
 
 
-__all__ = ["ENV", "WAIT_LIMIT_S", "enabled", "helping", "jobs"]
+__all__ = ["ENV", "WAIT_LIMIT_S", "enabled", "helping", "jobs", "started"]

@@ -153,7 +153,7 @@ if DISABLE_JIT:
         return func
 
     def announced_entry_kernel(
-        what: str, helped: bool = False, estimate_s: float = COMPILE_ESTIMATE_S
+        what: str, helped: bool = False, estimate_s: float = COMPILE_ESTIMATE_S, alone_s: float | None = None
     ) -> Callable[[F], F]:
         return lambda func: func
 
@@ -208,12 +208,15 @@ else:
     class AnnouncedKernel:
         """An entry kernel whose first call says on stderr, once, when it has to compile rather than load."""
 
-        def __init__(self, func: Callable[..., Any], what: str, helped: bool, estimate_s: float) -> None:
+        def __init__(
+            self, func: Callable[..., Any], what: str, helped: bool, estimate_s: float, alone_s: float | None
+        ) -> None:
             self.dispatcher = numba.njit(**_ENTRY)(func)
             self.py_func = func
             self.what = what
             self.helped = helped
             self.estimate_s = estimate_s
+            self.alone_s = estimate_s if alone_s is None else alone_s
             self._first = True
             functools.update_wrapper(self, func)
 
@@ -222,7 +225,7 @@ else:
                 return self.dispatcher(*args)
             # Loading from the cache takes a fraction of a second; a first call still running after
             # COMPILE_NOTICE_AFTER seconds is compiling.
-            timer = threading.Timer(COMPILE_NOTICE_AFTER, _announce, (self.what, self.estimate_s))
+            timer = threading.Timer(COMPILE_NOTICE_AFTER, self._notice)
             timer.daemon = True
             timer.start()
             try:
@@ -231,6 +234,14 @@ else:
             finally:
                 timer.cancel()
                 self._first = False
+
+        def _notice(self) -> None:
+            if self.helped:
+                from quadmpc_env._compile_helper import started
+
+                _announce(self.what, self.estimate_s if started() else self.alone_s)
+            else:
+                _announce(self.what, self.estimate_s)
 
         def _helper(self) -> contextlib.AbstractContextManager[None]:
             if not self.helped:
@@ -264,10 +275,13 @@ else:
                     gc.enable()
 
     def announced_entry_kernel(
-        what: str, helped: bool = False, estimate_s: float = COMPILE_ESTIMATE_S
+        what: str, helped: bool = False, estimate_s: float = COMPILE_ESTIMATE_S, alone_s: float | None = None
     ) -> Callable[[F], F]:
+        """An :class:`AnnouncedKernel`; ``estimate_s`` for its notice, ``alone_s`` instead when it is ``helped``
+        but no compile helper runs (switched off, one core, a pool's worker)."""
+
         def wrap(func: F) -> F:
-            return cast(F, AnnouncedKernel(func, what, helped, estimate_s))
+            return cast(F, AnnouncedKernel(func, what, helped, estimate_s, alone_s))
 
         return wrap
 

@@ -139,7 +139,8 @@ import quadmpc_env as q
 t1 = time.perf_counter()
 q.fly(q.DEFAULT_PARAMS, "composite")
 t2 = time.perf_counter()
-times = {"import_s": t1 - t0, "first_flight_s": t2 - t1}
+from quadmpc_env import _compile_helper
+times = {"import_s": t1 - t0, "first_flight_s": t2 - t1, "helper": _compile_helper.started()}
 if {others}:
     import gymnasium as gym
     def timed(name, fn):
@@ -209,7 +210,7 @@ def startup(reference: Path | None, reps: int = 2) -> dict[str, Any]:
         "cold": summary(proj),
         "cold_one_process": summary(single),
         "cached": summary(warm),
-        "compile_helper": _compile_helper.enabled(),
+        "compile_helper": all(r["helper"] for r in proj),  # every cold first flight had the helper
     }
     res["cold"]["announced"] = all("compiling the flight engine once" in r["stderr"] for r in proj)
     res["cached"]["silent"] = not any("compiling" in r["stderr"] for r in warm)

@@ -61,7 +61,9 @@ from quadmpc_env.work import QP_X, QP_Y, QP_Z, SUB_XY, SUB_Z, V_X, FlightWork
 assert QP_Y == QP_X + 1, "the x and y QPs are one (2, 5, nc) slice of FlightWork.qp for boxqp.solve_box_qps"
 
 
-def _flight_kernel(realism: bool, what: str, estimate_s: float) -> Callable[[FlightWork, bool, FloatArray], None]:
+def _flight_kernel(
+    realism: bool, what: str, estimate_s: float, alone_s: float
+) -> Callable[[FlightWork, bool, FloatArray], None]:
     """The flight kernel, with (``realism``) or without the scenario steps of ``closed_loop``.
 
     ``realism`` is a constant of the kernel (a closure variable): numba prunes the branch it does not take before
@@ -69,7 +71,7 @@ def _flight_kernel(realism: bool, what: str, estimate_s: float) -> Callable[[Fli
     this one definition and are cached on disk side by side (numba keys a closure's cache entry by its variables).
     """
 
-    @announced_entry_kernel(what, helped=True, estimate_s=estimate_s)
+    @announced_entry_kernel(what, helped=True, estimate_s=estimate_s, alone_s=alone_s)
     def fly_flight(w: FlightWork, record: bool, out: FloatArray) -> None:
         """Fly the flight of ``w``'s inputs (``FlightWork.for_flight``); write its result row into ``out``
         (N_RESULT,).
@@ -123,9 +125,9 @@ def _flight_kernel(realism: bool, what: str, estimate_s: float) -> Callable[[Fli
 
 
 #: The flight kernel of the ideal flight, and of a scenario that only changes the plant's parameters.
-fly_flight = _flight_kernel(False, "the flight engine", 6)
+fly_flight = _flight_kernel(False, "the flight engine", 6, 7)  # cold compile with the helper / alone, 2 cores
 #: The flight kernel of a scenario with moving air, rotor dynamics or imperfect sensing (compiled when first needed).
-fly_flight_realistic = _flight_kernel(True, "the flight engine's realism (wind, rotors, sensors)", 9)
+fly_flight_realistic = _flight_kernel(True, "the flight engine's realism (wind, rotors, sensors)", 9, 10)
 
 
 def flight_kernel(realistic: bool) -> Callable[[FlightWork, bool, FloatArray], None]:

@@ -29,6 +29,7 @@ from typing import Any, ClassVar, Self
 
 import numpy as np
 
+from quadmpc_env._compile_helper import ENV as COMPILE_HELPER_ENV
 from quadmpc_env._types import FloatArray
 from tuners._checks import check_int
 from tuners.errors import BackendUnavailable, EvaluationError, InvalidOption, unknown_name
@@ -58,6 +59,7 @@ def run_chunk_on_node(objective: Objective, X: FloatArray) -> tuple[str, Evaluat
     """One Ray task: :func:`run_chunk`, and the id of the Ray node it ran on."""
     import ray
 
+    os.environ[COMPILE_HELPER_ENV] = "0"  # a Ray worker shares its node's cores with the others: compile on one
     return str(ray.get_runtime_context().get_node_id()), run_chunk(objective, X)
 
 
@@ -65,6 +67,7 @@ def _init_worker() -> None:
     """Worker initializer: one thread per process for numba and BLAS (the pool supplies the parallelism)."""
     for var in _THREAD_VARS:
         os.environ[var] = "1"
+    os.environ[COMPILE_HELPER_ENV] = "0"  # off in multiprocessing workers anyway (quadmpc_env._compile_helper)
     import sys
 
     if "numba" in sys.modules:  # already imported by unpickling the initializer's package: limit it now

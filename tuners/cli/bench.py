@@ -279,7 +279,7 @@ def format_report(r: dict[str, Any], check: bool = False) -> str:
     lines.append(
         f"  the same compiled in its own process alone (QUADMPC_COMPILE_HELPER=0) {one['first_flight_s']:.2f} s, "
         f"with imports {one['import_and_first_flight_s']:.2f} s"
-        + ("" if s["compile_helper"] else " (the helper is off here: the figure above is this one)")
+        + ("" if s["compile_helper"] else " (the cold runs above had no helper either: switched off or one core)")
     )
     lines.append(
         "  then, same process: " + ", ".join(f"{k[5:-2]} {v:.3f} s" for k, v in c.items() if k.startswith("then_"))
