@@ -96,6 +96,33 @@ class NodeProbe:
         return self.inner.evaluate(X)
 
 
+class HelperProbe(NodeProbe):
+    """A :class:`FlightObjective` whose tasks record whether a cold compile there could start the compile helper
+    (``quadmpc_env._compile_helper``): a file ``<pid>-<enabled>`` per task in ``folder``."""
+
+    def for_worker(self) -> HelperProbe:
+        return HelperProbe(self.inner.for_worker(), Path(self.folder), self.delay)
+
+    def evaluate(self, X):
+        from quadmpc_env import _compile_helper
+
+        (Path(self.folder) / f"{os.getpid()}-{_compile_helper.enabled()}").touch()
+        return self.inner.evaluate(X)
+
+
+def _helper_states(folder: Path) -> set[str]:
+    return {p.name.split("-", 1)[1] for p in folder.iterdir()}
+
+
+def test_pool_workers_never_start_a_compile_helper(short_objective, tmp_path, monkeypatch):
+    """A worker of a process pool shares the cores with the others: its cold compile stays on one."""
+    monkeypatch.delenv("QUADMPC_COMPILE_HELPER", raising=False)
+    X = np.random.default_rng(1).uniform(-1, 1, (4, 28))
+    with ProcessExecutor(workers=2) as ex:
+        ex.evaluate(HelperProbe(short_objective, tmp_path, 0.0), X)
+    assert _helper_states(tmp_path) == {"False"}
+
+
 def test_split_batch():
     for n in (1, 5, 25, 26):
         for parts in (1, 2, 3, 7, 100):
@@ -159,7 +186,7 @@ def test_flights_that_raise_are_recorded_not_fatal(monkeypatch, short_objective)
     assert r.failure_count == 1 and r.failures[0]["evaluation"] == 0 and "solver blew up" in r.failures[0]["error"]
 
 
-def test_ray_starts_and_stops_its_own_local_instance(short_objective):
+def test_ray_starts_and_stops_its_own_local_instance(short_objective, tmp_path):
     """Without a cluster (``address=None``, Ray not initialized) the executor starts a local instance of
     ``workers`` CPUs and shuts it down on close; the result is the serial one. (Runs before the cluster.)"""
     ray = pytest.importorskip("ray", reason="the ray extra is not installed")
@@ -169,6 +196,9 @@ def test_ray_starts_and_stops_its_own_local_instance(short_objective):
     with make_executor("ray", workers=2) as ex:
         local = comparable(tune(make_tuner("coop-pso", seed=3, swarm_size=5), short_objective, 20, ex))
         assert ray.is_initialized() and ray.cluster_resources()["CPU"] == 2 and len(ex.nodes) == 1
+        # a Ray worker is no multiprocessing child, but shares its node's cores too: no compile helper there
+        ex.evaluate(HelperProbe(short_objective, tmp_path, 0.0), np.zeros((2, 28)))
+        assert _helper_states(tmp_path) == {"False"}
     assert not ray.is_initialized()
     assert local == serial
 
