@@ -66,17 +66,17 @@ def jobs(flight_args: tuple[Any, ...]) -> list[tuple[str, Any, tuple[Any, ...]]]
 
     from quadmpc_env import boxqp, closed_loop, model, mpc, pid
 
-    a1, a2, a3 = types.float64[::1], types.float64[:, ::1], types.float64[:, :, ::1]
     f8, i8 = types.float64, types.int64
+    a1, a2, a3, ia1 = f8[::1], f8[:, ::1], f8[:, :, ::1], i8[::1]
     work, _, out = flight_args
     return [
         ("pid_coefficients", pid.pid_coefficients, (f8, f8, f8, f8, f8, a1)),
         ("prediction_matrices", mpc.prediction_matrices, (i8, i8, f8, f8, f8, f8, f8, a2, a2, a2)),
-        ("cholesky", boxqp.cholesky, (a2, types.int64, a2)),
-        ("active_set", boxqp.active_set, (a2, a1, a1, a1, a1, a2, a3, types.int64[::1])),
-        ("pid_step", pid.pid_step, (a1, a1, types.float64)),
-        ("state_derivative", model.state_derivative, (a1, a1, types.float64, a1, a1)),
-        ("finalize", closed_loop.finalize, (work, types.int64, types.int64, out)),
+        ("cholesky", boxqp.cholesky, (a2, i8, a2)),
+        ("active_set", boxqp.active_set, (a2, a1, a1, a1, a1, a2, a3, ia1)),
+        ("pid_step", pid.pid_step, (a1, a1, f8)),
+        ("state_derivative", model.state_derivative, (a1, a1, f8, a1, a1)),
+        ("finalize", closed_loop.finalize, (work, i8, i8, out)),
     ]
 
 
@@ -203,9 +203,8 @@ def _start(flight_args: tuple[Any, ...]) -> None:
             env["NUMBA_CACHE_DIR"] = cache_dir
         else:
             env.pop("NUMBA_CACHE_DIR", None)
-        flags: list[str] = getattr(
-            subprocess, "_args_from_interpreter_flags", list
-        )()  # -E, -s, -I ... as multiprocessing does
+        # this interpreter's flags (-E, -s, -I, ...) for the helper too, as multiprocessing passes them to its workers
+        flags: list[str] = getattr(subprocess, "_args_from_interpreter_flags", list)()
         code = f"import sys; sys.path.insert(0, {root!r}); from quadmpc_env._compile_helper import child; child()"
         proc = subprocess.Popen(
             [sys.executable, *flags, "-c", code, data],

@@ -236,12 +236,12 @@ else:
                 self._first = False
 
         def _notice(self) -> None:
+            estimate = self.estimate_s
             if self.helped:
                 from quadmpc_env._compile_helper import started
 
-                _announce(self.what, self.estimate_s if started() else self.alone_s)
-            else:
-                _announce(self.what, self.estimate_s)
+                estimate = self.estimate_s if started() else self.alone_s
+            _announce(self.what, estimate)
 
         def _helper(self) -> contextlib.AbstractContextManager[None]:
             if not self.helped:

@@ -67,7 +67,6 @@ def _init_worker() -> None:
     """Worker initializer: one thread per process for numba and BLAS (the pool supplies the parallelism)."""
     for var in _THREAD_VARS:
         os.environ[var] = "1"
-    os.environ[COMPILE_HELPER_ENV] = "0"  # off in multiprocessing workers anyway (quadmpc_env._compile_helper)
     import sys
 
     if "numba" in sys.modules:  # already imported by unpickling the initializer's package: limit it now
