@@ -18,6 +18,7 @@ import json
 import math
 import os
 import sys
+import time
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -320,16 +321,24 @@ class EvaluationRows:
 
     def _csv_text(self, first: int, A: Any, evaluation: Any, generation: int, wall_time: float, phys: Any) -> str:
         """:meth:`csv_text` of the contiguous float rows ``A``, ``phys`` their :attr:`physical_array` (or None)."""
-        import numpy as np
-
         n = len(A)
         if n == 0:
             return ""
+        numbers = [str(first + i) for i in range(n)]
+        return self._block_text(numbers, [str(generation)] * n, [_wall_text(wall_time)] * n, A, evaluation, phys)
+
+    def _block_text(
+        self, numbers: list[str], generations: list[str], walls: list[str], A: Any, evaluation: Any, phys: Any
+    ) -> str:
+        """The CSV lines of the rows ``A`` (at least one), their first three fields given as texts (a block of
+        several told batches has one number, generation and wall time per row)."""
+        import numpy as np
+
+        n = len(A)
         errors = dict(evaluation.errors)
         metrics = evaluation.metrics if len(evaluation.metrics) == n else [{}] * n
-        wall = "" if wall_time is None else format(float(wall_time), ".6g")
         columns: list[list[str]] = [
-            [str(first + i) for i in range(n)], [str(generation)] * n, [wall] * n,
+            numbers, generations, walls,
             _column_text(np.asarray(evaluation.fitness, dtype=np.float64).tolist()),
             [_csv_field(errors.get(i, "")) for i in range(n)] if errors else [""] * n,
         ]  # fmt: skip
@@ -391,6 +400,11 @@ class EvaluationRows:
             _label_texts(labels["scenario"]), _label_texts(labels["scenario_seed"]),
         ]  # fmt: skip
         return [",".join(r) for r in zip(*columns, strict=True)]
+
+
+def _wall_text(wall_time: float | None) -> str:
+    """A run's wall time as the log writes it: 6 significant digits (empty when unknown)."""
+    return "" if wall_time is None else format(float(wall_time), ".6g")
 
 
 def float_text(v: float) -> str:
@@ -495,8 +509,12 @@ class EvaluationLog(EvaluationRows):
 
     The columns of :class:`EvaluationRows`. ``pandas.read_csv(path)`` loads it. A resumed run first drops the rows
     the checkpoint does not cover (flown after the last checkpoint, so flown again), so every evaluation appears
-    exactly once. The file stays open during the run; every batch is flushed to it as soon as it is told, so a
-    stopped run's file holds every told evaluation. :meth:`finish` (or :meth:`close`, on an error) closes it.
+    exactly once. The file stays open during the run. A told batch of flight metrics is written within
+    :data:`WRITE_EVERY_S` seconds, together with the batches told meanwhile (formatting 25 rows at a time cost
+    half again as much per row as a block of hundreds); any other batch at once. :meth:`flush` writes what
+    waits: the run loop calls it before every checkpoint, so the file always holds at least the evaluations the
+    checkpoint covers, and :meth:`close` (a stopped run, an error) and :meth:`finish` call it, so a stopped run's
+    file holds every told evaluation.
 
     The Parquet copy has one schema for every run (:meth:`arrow_schema`: a column's type does not depend on
     whether, say, a flight crashed). It is built from the batches kept in memory (up to :data:`MAX_KEPT_ROWS`
@@ -505,6 +523,10 @@ class EvaluationLog(EvaluationRows):
 
     #: Rows of typed batches kept for the Parquet copy; a longer (or resumed) run's copy is read from the CSV.
     MAX_KEPT_ROWS = 100_000
+    #: Longest a told batch of flight metrics waits to be written [s] (0: each batch at once) ...
+    WRITE_EVERY_S = 1.0
+    #: ... or until this many rows wait.
+    WRITE_ROWS = 4096
 
     def __init__(
         self,
@@ -521,6 +543,9 @@ class EvaluationLog(EvaluationRows):
         self._fh: Any = None
         self._kept: list[_Batch] | None = None
         self._kept_rows = 0
+        self._waiting: list[_Batch] = []  # told, not written yet (their phys not decoded yet)
+        self._waiting_rows = 0
+        self._written = time.monotonic()
 
     def _failed(self, exc: OSError) -> WriteFailed:
         err = WriteFailed(f"cannot write {os.fspath(self.path)!r}: {exc.strerror or exc}")
@@ -553,14 +578,68 @@ class EvaluationLog(EvaluationRows):
             raise self._failed(exc) from None
         self._kept = None if rows else []
         self._kept_rows = 0
+        self._written = time.monotonic()
 
     def append(self, first: int, X: Any, evaluation: Any, generation: int, wall_time: float) -> None:
         """Rows for the told rows ``X`` (``evaluation`` is their Evaluation), evaluations numbered from ``first``."""
         import numpy as np
 
         A = np.ascontiguousarray(X, dtype=np.float64)
+        if (
+            self._fh is not None
+            and len(A)
+            and not evaluation.errors
+            and wall_time is not None
+            and self._flight_metrics(evaluation.metrics)
+        ):
+            # as the metrics are now (no dict handed out): the rows, in a view of their own
+            m = evaluation.metrics
+            metrics = type(m)(m.rows, m.config, m.scenarios)
+            fitness = np.array(evaluation.fitness, dtype=np.float64)  # copies: a tuner may reuse its arrays
+            self._waiting.append(_Batch(first, generation, wall_time, fitness, metrics, A.copy(), None))
+            self._waiting_rows += len(A)
+            if self._waiting_rows >= self.WRITE_ROWS or time.monotonic() - self._written >= self.WRITE_EVERY_S:
+                self.flush()
+            return
+        self.flush()  # the file keeps the told order
         phys = self._physical(A)
-        text = self._csv_text(first, A, evaluation, generation, wall_time, phys)
+        self._write(self._csv_text(first, A, evaluation, generation, wall_time, phys))
+        self._keep(first, A, evaluation, generation, wall_time, phys)
+
+    def flush(self) -> None:
+        """Write the told batches still waiting (consecutive ones flown with one configuration as one block)."""
+        waiting, self._waiting, self._waiting_rows = self._waiting, [], 0
+        self._written = time.monotonic()
+        while waiting:
+            config = waiting[0].metrics.config
+            k = 1
+            while k < len(waiting) and (waiting[k].metrics.config is config or waiting[k].metrics.config == config):
+                k += 1
+            self._write_block(waiting[:k])
+            waiting = waiting[k:]
+
+    def _write_block(self, block: list[_Batch]) -> None:
+        """Write told batches of one flight configuration as one block of lines; keep each for the Parquet copy."""
+        import numpy as np
+
+        flight = sys.modules["quadmpc_env.flight"]  # a waiting batch's metrics are a BatchMetrics
+        A = np.concatenate([b.X for b in block]) if len(block) > 1 else block[0].X
+        phys = self._physical(A)
+        told = _Told(
+            np.concatenate([b.fitness for b in block]), flight.BatchMetrics.concat([b.metrics for b in block]), ()
+        )
+        numbers = [str(i) for b in block for i in range(b.first, b.first + len(b.X))]
+        generations = [t for b in block for t in [str(b.generation)] * len(b.X)]
+        walls = [t for b in block for t in [_wall_text(b.wall_time)] * len(b.X)]
+        self._write(self._block_text(numbers, generations, walls, A, told, phys))
+        start = 0
+        for b in block:
+            end = start + len(b.X)
+            own = None if phys is None else (phys[0][start:end], phys[1])
+            self._keep(b.first, b.X, _Told(b.fitness, b.metrics, ()), b.generation, b.wall_time, own)
+            start = end
+
+    def _write(self, text: str) -> None:
         try:
             if self._fh is None:  # appended without open() (or after close()): to the end of the file
                 with self.path.open("a", newline="", encoding="utf-8") as fh:
@@ -570,7 +649,6 @@ class EvaluationLog(EvaluationRows):
                 self._fh.flush()
         except OSError as exc:
             raise self._failed(exc) from None
-        self._keep(first, A, evaluation, generation, wall_time, phys)
 
     def _keep(self, first: int, A: Any, evaluation: Any, generation: int, wall_time: float, phys: Any) -> None:
         """Keep a batch for the Parquet copy while every batch can be typed without the CSV (else drop them all)."""
@@ -596,13 +674,16 @@ class EvaluationLog(EvaluationRows):
         self._kept_rows += len(A)
 
     def close(self) -> None:
-        """Close the file (idempotent); what was appended is in it."""
-        fh, self._fh = self._fh, None
-        if fh is not None:
-            try:
-                fh.close()
-            except OSError as exc:
-                raise self._failed(exc) from None
+        """Write what waits and close the file (idempotent); what was appended is in it."""
+        try:
+            self.flush()
+        finally:
+            fh, self._fh = self._fh, None
+            if fh is not None:
+                try:
+                    fh.close()
+                except OSError as exc:
+                    raise self._failed(exc) from None
 
     def finish(self) -> Path | None:
         """Close the file and write ``<log>.parquet`` beside it when pyarrow is installed; returns its path (or
@@ -683,7 +764,7 @@ class EvaluationLog(EvaluationRows):
         cols: dict[str, Any] = {
             "evaluation": np.concatenate([np.arange(b.first, b.first + len(b.X), dtype=np.int64) for b in kept]),
             "generation": each([b.generation for b in kept], np.int64),
-            "wall_time": each([float(format(float(b.wall_time), ".6g")) for b in kept], np.float64),  # as written
+            "wall_time": each([float(_wall_text(b.wall_time)) for b in kept], np.float64),  # as written
             "fitness": np.concatenate([b.fitness for b in kept]),
             "error": [""] * len(R),
             "crash_time": pa.array(R[:, RESULT_NAMES.index("crash_time")], mask=~crashed),
@@ -705,8 +786,16 @@ class EvaluationLog(EvaluationRows):
         return pa.table({c: pa.array(cols[c], type=schema[c]) for c in self.columns})
 
 
+class _Told(NamedTuple):
+    """What :class:`EvaluationLog` formats of a told batch's Evaluation (a waiting one's, or a block's)."""
+
+    fitness: Any
+    metrics: Any
+    errors: tuple[tuple[int, str], ...]
+
+
 class _Batch(NamedTuple):
-    """A told batch as :class:`EvaluationLog` keeps it for its Parquet copy."""
+    """A told batch as :class:`EvaluationLog` keeps it for its Parquet copy (or until it is written)."""
 
     first: int
     generation: int

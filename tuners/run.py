@@ -528,6 +528,8 @@ def _tune(
     def save() -> None:
         nonlocal unsaved, last_write
         if path is not None and unsaved:
+            if log is not None:
+                log.flush()  # the log holds at least what the checkpoint covers (a resumed run keeps that much)
             _write_checkpoint(path, tuner, run, budget, objective_desc)
             last_write = time.perf_counter()
         unsaved = False
@@ -556,7 +558,7 @@ def _tune(
         if own_executor:
             ex.close()
         if log is not None:
-            log.close()  # a stopped run's log holds every told batch (each was flushed when told)
+            log.close()  # writes what waits: a stopped run's log holds every told batch
     if log is not None:
         log.finish()
     return tune_result(tuner, run, budget, objective_desc, ex.describe(), objective=objective)

@@ -251,6 +251,7 @@ def test_flight_log_parquet_from_kept_batches_equals_the_csv_read_back(tmp_path:
         res = fly_batch(X, "spiral", cfg, scenario=scen)
         log.append(5 * k, X, Evaluation(fitness=res.fitness, metrics=res.all_metrics()), k, 0.123456789 * (k + 1))
         X = X[::-1].copy()
+    log.flush()  # both batches waited, and are written as one block
     assert log._kept is not None and log._kept_rows == 10
     out = log.finish()
     assert out is not None and log._fh is None
@@ -313,6 +314,7 @@ def test_flight_log_parquet_of_other_objectives_is_typed_by_pyarrow(tmp_path: Pa
 
     log.open(0)
     log.append(0, X, Evaluation(fitness=rows[:, 0].copy(), metrics=BatchMetrics(rows, cfg)), 0, 1.0)
+    log.flush()
     assert log._kept is None  # NaN in an integer column: the copy is read from the CSV
     assert pq.read_table(log.finish()).column("qp_fallbacks").to_pylist()[1] is None
     log2 = evaluation_log(tmp_path / "w.flights.csv", 28, FlightObjective("spiral", cfg))
@@ -368,3 +370,114 @@ def test_changed_flight_metrics_survive_pickling_concat_and_reach_the_log(tmp_pa
     assert log._flight_metrics_text(ev.metrics) is None  # a dict was handed out: formatted from the dicts
     assert log.csv_text(0, X, ev, 0, 1.0).splitlines()[1].split(",")[log.columns.index("rmse")] == "-1.0"
     assert log._flight_metrics_text(obj.evaluate(X).metrics) is not None
+
+
+def test_flight_log_written_in_blocks_is_byte_identical_to_batch_by_batch(tmp_path: Path) -> None:
+    """Told batches of flight metrics wait and are written as one block (cheaper per row): the same bytes and the
+    same Parquet copy as writing each batch at once, with other batches (an error, dicts handed out and changed
+    before the append) written at once in the told order, and a dict changed after the append not reaching it."""
+    import math
+
+    import numpy as np
+    import pyarrow.parquet as pq
+
+    from tuners.objective import Evaluation, FlightObjective
+    from tuners.run import evaluation_log
+
+    obj = FlightObjective("spiral", duration=0.3)
+    rng = np.random.default_rng(4)
+    batches = [rng.uniform(0, 1, (3, 28)) for _ in range(6)]
+    batches[1][0] = 1.0  # diverges: a crashed row in a block
+    now = evaluation_log(tmp_path / "now.flights.csv", 28, obj)
+    later = evaluation_log(tmp_path / "later.flights.csv", 28, obj)
+    now.WRITE_EVERY_S = 0.0
+    later.WRITE_EVERY_S = math.inf
+    now.open(0)
+    later.open(0)
+    first = 0
+    for k, X in enumerate(batches):
+        ev = obj.evaluate(X)
+        if k == 2:  # a flight that raised: not a block, written at once after what waits
+            ev = Evaluation(fitness=ev.fitness, metrics=ev.metrics, errors=((1, "E: boom, twice"),))
+        if k == 3:  # a dict handed out and changed before the append: formatted from the dicts, at once
+            ev.metrics[0]["rmse"] = -1.0
+        for log in (now, later):
+            log.append(first, X, ev, k // 2, 0.25 * k + 1e-7)
+        if k == 4:
+            ev.metrics[1]["rmse"] = -2.0  # after the append: the log has the flown value
+        if k == 1:
+            assert (tmp_path / "later.flights.csv").read_bytes().count(b"\r\n") == 1  # the header: both wait
+        if k == 2:
+            assert (tmp_path / "later.flights.csv").read_bytes() == (tmp_path / "now.flights.csv").read_bytes()
+        first += len(X)
+    assert later._waiting_rows == 6  # batches 4 and 5 wait
+    later.flush()
+    text = (tmp_path / "later.flights.csv").read_bytes()
+    assert text == (tmp_path / "now.flights.csv").read_bytes() and text.count(b"\r\n") == 19
+    lines = text.decode().splitlines()
+    assert lines[10].split(",")[later.columns.index("rmse")] == "-1.0"
+    assert lines[14].split(",")[later.columns.index("rmse")] != "-2.0"
+    a, b = now.finish(), later.finish()
+    assert a is not None and b is not None and pq.read_table(a).equals(pq.read_table(b))
+
+
+def test_flight_log_writes_a_block_when_enough_rows_wait(tmp_path: Path) -> None:
+    import math
+
+    import numpy as np
+
+    from tuners.objective import FlightObjective
+    from tuners.run import evaluation_log
+
+    obj = FlightObjective("spiral", duration=0.3)
+    log = evaluation_log(tmp_path / "r.flights.csv", 28, obj)
+    log.WRITE_EVERY_S, log.WRITE_ROWS = math.inf, 5
+    log.open(0)
+    X = np.random.default_rng(6).uniform(0, 1, (3, 28))
+
+    def lines() -> int:
+        return (tmp_path / "r.flights.csv").read_bytes().count(b"\r\n")
+
+    log.append(0, X, obj.evaluate(X), 0, 1.0)
+    assert lines() == 1 and log._waiting_rows == 3
+    log.append(3, X, obj.evaluate(X), 1, 2.0)  # 6 rows wait: at least WRITE_ROWS
+    assert lines() == 7 and log._waiting_rows == 0
+    log.append(6, X, obj.evaluate(X), 2, 3.0)
+    log.close()  # writes what waits
+    assert lines() == 10 and log._fh is None
+
+
+def test_a_run_log_covers_every_checkpoint_and_a_stopped_run_keeps_every_told_row(tmp_path: Path, monkeypatch) -> None:
+    """With rows waiting as long as they like, the run loop writes them before each checkpoint (a resumed run
+    keeps the log's first rows the checkpoint covers, so they must be there) and when the run stops."""
+    import math
+
+    from tuners import make_tuner, tune
+    from tuners._io import EvaluationLog
+    from tuners.objective import FlightObjective
+    from tuners.run import read_checkpoint
+
+    monkeypatch.setattr(EvaluationLog, "WRITE_EVERY_S", math.inf)
+    obj = FlightObjective("spiral", duration=0.3)
+    ckpt, csv_path = tmp_path / "r.ckpt.json", tmp_path / "r.flights.csv"
+    seen: list[tuple[int, int]] = []
+
+    def check(progress) -> None:
+        rows = csv_path.read_bytes().count(b"\r\n") - 1
+        seen.append((read_checkpoint(ckpt)["run"]["evaluations"], rows))
+        if progress.evaluations >= 12:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        tune(make_tuner("random", batch_size=4, seed=1), obj, 40, checkpoint=ckpt, callbacks=[check],
+             flight_log=csv_path)  # fmt: skip
+    assert seen == [(4, 4), (8, 8), (12, 12)]
+    assert csv_path.read_bytes().count(b"\r\n") == 13
+    # every 30 s: no checkpoint between, and the stop still writes the waiting rows
+    seen.clear()
+    with pytest.raises(KeyboardInterrupt):
+        tune(make_tuner("random", batch_size=4, seed=1), obj, 40, checkpoint=tmp_path / "s.ckpt.json",
+             callbacks=[lambda p: (_ for _ in ()).throw(KeyboardInterrupt) if p.evaluations >= 8 else None],
+             flight_log=tmp_path / "s.flights.csv", checkpoint_every=30.0)  # fmt: skip
+    assert (tmp_path / "s.flights.csv").read_bytes().count(b"\r\n") == 9
+    assert read_checkpoint(tmp_path / "s.ckpt.json")["run"]["evaluations"] == 8
