@@ -17,14 +17,19 @@ from quadmpc_env import _jit, closed_loop, numba_engine
 from quadmpc_env._layout import LayoutError, check_layout
 from quadmpc_env.params import PARAM_NAMES
 from quadmpc_env.trajectories import PAPER_TRAJECTORIES
+from tests.cross_machine import assert_same_numbers
 
 REFERENCES = Path(__file__).resolve().parents[2] / "results" / "reproduction" / "references.json"
 
 
 @pytest.mark.parametrize("name", PAPER_TRAJECTORIES)
 def test_flights_reproduce_the_committed_reproduction_bit_for_bit(name: str) -> None:
-    """``references.json`` was written by the reproduction (engine of commit 827d603): every metric it holds,
-    exactly (metrics added since, such as the effort metrics of the realism issue, are not in it)."""
+    """``references.json`` was written by the reproduction (engine of commit 827d603): every metric it holds
+    (metrics added since, such as the effort metrics of the realism issue, are not in it): exactly where numpy
+    runs the AVX-512 kernels the data was written with, each float within 1e-12 relative elsewhere
+    (:mod:`tests.cross_machine` says why). Measured on an AVX2-only AMD EPYC: ``complex_helical``'s default flight
+    differs in the 15th digit (fitness 10.529714863873238 against 10.529714863873243); the other flights are exact.
+    """
     from baselines.manual_pid import fly_manual_pid
 
     ref = json.loads(REFERENCES.read_text())
@@ -32,7 +37,7 @@ def test_flights_reproduce_the_committed_reproduction_bit_for_bit(name: str) -> 
         (q.fly(q.DEFAULT_PARAMS, name).metrics, ref["default_mpc_pid"][name]),
         (fly_manual_pid(name).metrics, ref["manual_pid"][name]),
     ):
-        assert {k: got[k] for k in want} == want
+        assert_same_numbers({k: got[k] for k in want}, want)
 
 
 def test_threads_bundles_and_horizons_do_not_change_a_flight(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.cross_machine import assert_same_numbers
 from tests.tuners.analytic import rastrigin
 from tuners import make_tuner, tune
 from tuners.objective import FlightObjective
@@ -64,5 +65,10 @@ def test_a_checkpoint_of_the_first_round_resumes_to_the_uninterrupted_result(tag
             if isinstance(w.get(k), float) and isinstance(g.get(k), float):
                 assert g[k] == pytest.approx(w[k], rel=1e-5, abs=1e-6), (g["generation"], k)
                 g[k] = w[k]
+    # best_params decode the best vector with np.exp / np.log, whose last digit depends on the CPU's numpy kernels
+    # (tests.cross_machine; measured on an AVX2-only AMD EPYC: Qz2 13.978898371972631 against 13.97889837197263)
+    if isinstance(got.get("best_params"), dict) and isinstance(want.get("best_params"), dict):
+        assert_same_numbers(got["best_params"], want["best_params"])
+        got["best_params"] = want["best_params"]
     assert got == want
     shutil.rmtree(tmp_path, ignore_errors=True)
