@@ -432,6 +432,20 @@ def scaling(quick: bool = False) -> dict[str, Any]:
     }
 
 
+def numpy_avx512() -> bool:
+    """Whether numpy runs its own AVX-512 kernels here. Its float64 ``sin``, ``cos``, ``exp`` and ``log`` are then
+    not the C library's (they differ by one ulp for some inputs), and they enter every flight through the reference
+    trajectories and the decoding of log-scaled parameters. This repository's committed results were written on
+    such machines; elsewhere a flight agrees to ~1e-15 relative and a tuning run can take another path."""
+    import importlib
+
+    try:
+        umath = importlib.import_module("numpy._core._multiarray_umath")
+    except ImportError:  # another numpy layout: as on a machine without them
+        return False
+    return bool(getattr(umath, "__cpu_features__", {}).get("AVX512_SKX"))
+
+
 def machine() -> dict[str, Any]:
     import numba
 
@@ -439,6 +453,8 @@ def machine() -> dict[str, Any]:
         "cpus": os.cpu_count(),
         "python": platform.python_version(),
         "numba": numba.__version__,
+        "numpy": np.__version__,
+        "numpy_avx512": numpy_avx512(),
         "platform": platform.platform(),
         "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
     }

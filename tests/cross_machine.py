@@ -13,23 +13,16 @@ from typing import Any
 
 import pytest
 
+from quadmpc_env.bench import numpy_avx512
+
 #: Largest relative difference of a float from data written on a machine with other numpy kernels.
 CROSS_MACHINE_REL = 1e-12
-
-
-def numpy_has_avx512() -> bool:
-    """Whether numpy runs its AVX-512 kernels here (as on the machines that wrote the data)."""
-    try:
-        from numpy._core._multiarray_umath import __cpu_features__
-    except ImportError:  # a numpy without the table: compare as on another machine
-        return False
-    return bool(__cpu_features__.get("AVX512_SKX"))
 
 
 def assert_same_numbers(got: dict[str, Any], want: dict[str, Any]) -> None:
     """``got == want`` where numpy runs the data's kernels; elsewhere the same keys, every float within
     :data:`CROSS_MACHINE_REL` relative and everything else equal."""
-    if numpy_has_avx512():
+    if numpy_avx512():  # as on the machines that wrote the data
         assert got == want
         return
     assert got.keys() == want.keys()

@@ -247,7 +247,8 @@ def targets(r: dict[str, Any]) -> dict[str, bool | None]:
 def format_report(r: dict[str, Any], check: bool = False) -> str:
     m = r["machine"]
     lines = [
-        f"quadmpc bench: {m['cpus']} CPUs, numba {m['numba']}, load average {m['load_average']}",
+        f"quadmpc bench: {m['cpus']} CPUs, numba {m['numba']}, numpy {m.get('numpy', '?')} (AVX-512 kernels: "
+        f"{'yes' if m.get('numpy_avx512') else 'no'}), load average {m['load_average']}",
         "every figure below is a ratio or a pair measured side by side in this run",
         "",
     ]
@@ -313,6 +314,11 @@ def format_report(r: dict[str, Any], check: bool = False) -> str:
             f"identical to the committed reproduction in {p['identical_best_fitness']} of "
             f"{p['compared_with_committed']}",
         ]
+        if not m.get("numpy_avx512", True):
+            lines.append(
+                "  (the committed runs were written where numpy runs its AVX-512 sin/cos/exp/log kernels; here it "
+                "runs the C library's, so a run can take another path: docs/experiments.md)"
+            )
     e, pr = r["engines"], r["profile"]
     lines += [
         "",

@@ -57,6 +57,21 @@ def test_bench_quick_reports_every_figure(tmp_path: Path, capsys: pytest.Capture
     checked = format_report(r, check=True)
     assert "targets (--check):" in checked and "not measured  protocol_20_runs_le_90min" in checked
     assert set(targets(r)) == set(r["targets"])
+    # the machine says whether numpy runs the AVX-512 kernels the committed runs were written with; a projection's
+    # comparison with them says why runs may differ where it does not
+    from quadmpc_env.bench import numpy_avx512
+
+    assert r["machine"]["numpy_avx512"] is numpy_avx512() and "AVX-512 kernels: " in text
+    r["protocol"] = {
+        "measured_runs": 6, "workers": 2, "wall_s": 600.0, "runs_wall_s": 1200.0, "worker_cpu_s": 1190.0,
+        "projected_20_runs_min": 75.0, "projected_20_runs_min_from_cpu": 74.0, "identical_best_fitness": 3,
+        "compared_with_committed": 6,
+    }  # fmt: skip
+    for avx512 in (True, False):
+        r["machine"]["numpy_avx512"] = avx512
+        report = format_report(r)
+        assert "identical to the committed reproduction in 3 of 6" in report
+        assert ("a run can take another path" in report) is not avx512
 
 
 def test_the_protocol_projection_compares_with_the_committed_reproduction() -> None:
