@@ -509,12 +509,18 @@ class EvaluationLog(EvaluationRows):
 
     The columns of :class:`EvaluationRows`. ``pandas.read_csv(path)`` loads it. A resumed run first drops the rows
     the checkpoint does not cover (flown after the last checkpoint, so flown again), so every evaluation appears
-    exactly once. The file stays open during the run. A told batch of flight metrics is written within
-    :data:`WRITE_EVERY_S` seconds, together with the batches told meanwhile (formatting 25 rows at a time cost
-    half again as much per row as a block of hundreds); any other batch at once. :meth:`flush` writes what
-    waits: the run loop calls it before every checkpoint, so the file always holds at least the evaluations the
-    checkpoint covers, and :meth:`close` (a stopped run, an error) and :meth:`finish` call it, so a stopped run's
-    file holds every told evaluation.
+    exactly once. The file stays open during the run.
+
+    A told batch of flight metrics may wait, to be written with the batches told after it as one block
+    (formatting 25 rows at a time cost half again as much per row as a block of hundreds). What waits is written
+    when a batch is told :data:`WRITE_EVERY_S` or more after the last write, or :data:`WRITE_ROWS` rows wait;
+    before every checkpoint (the run loop calls :meth:`flush`), so the file always holds at least the evaluations
+    the checkpoint covers; and by :meth:`close` (a stopped run, an error) and :meth:`finish`, so a stopped run's
+    file holds every told evaluation. So rows are on disk within about a second while batches come quickly, and
+    right away when each takes longer; only a batch told less than a second after a write waits out the next
+    evaluation. Any other batch (an error, metrics that are not a flight's) is written at once, after what waits.
+    After a failed write the log refuses every later write (:class:`WriteFailed` again), so no checkpoint can
+    cover rows that did not reach the file.
 
     The Parquet copy has one schema for every run (:meth:`arrow_schema`: a column's type does not depend on
     whether, say, a flight crashed). It is built from the batches kept in memory (up to :data:`MAX_KEPT_ROWS`
@@ -545,7 +551,8 @@ class EvaluationLog(EvaluationRows):
         self._kept_rows = 0
         self._waiting: list[_Batch] = []  # told, not written yet (their phys not decoded yet)
         self._waiting_rows = 0
-        self._written = time.monotonic()
+        self._last_write = time.monotonic()  # [s], time.monotonic()
+        self._write_error: WriteFailed | None = None  # the first failed write: every later one fails too
 
     def _failed(self, exc: OSError) -> WriteFailed:
         err = WriteFailed(f"cannot write {os.fspath(self.path)!r}: {exc.strerror or exc}")
@@ -578,27 +585,21 @@ class EvaluationLog(EvaluationRows):
             raise self._failed(exc) from None
         self._kept = None if rows else []
         self._kept_rows = 0
-        self._written = time.monotonic()
+        self._last_write = time.monotonic()
+        self._write_error = None  # a new file: what failed before is not in it
 
     def append(self, first: int, X: Any, evaluation: Any, generation: int, wall_time: float) -> None:
         """Rows for the told rows ``X`` (``evaluation`` is their Evaluation), evaluations numbered from ``first``."""
         import numpy as np
 
         A = np.ascontiguousarray(X, dtype=np.float64)
-        if (
-            self._fh is not None
-            and len(A)
-            and not evaluation.errors
-            and wall_time is not None
-            and self._flight_metrics(evaluation.metrics)
-        ):
-            # as the metrics are now (no dict handed out): the rows, in a view of their own
-            m = evaluation.metrics
-            metrics = type(m)(m.rows, m.config, m.scenarios)
-            fitness = np.array(evaluation.fitness, dtype=np.float64)  # copies: a tuner may reuse its arrays
+        if self._can_wait(A, evaluation, wall_time):
+            m = evaluation.metrics  # copies: nothing done to the batch after it was told reaches the log
+            metrics = type(m)(m.rows.copy(), m.config, m.scenarios)
+            fitness = np.array(evaluation.fitness, dtype=np.float64)
             self._waiting.append(_Batch(first, generation, wall_time, fitness, metrics, A.copy(), None))
             self._waiting_rows += len(A)
-            if self._waiting_rows >= self.WRITE_ROWS or time.monotonic() - self._written >= self.WRITE_EVERY_S:
+            if self._waiting_rows >= self.WRITE_ROWS or time.monotonic() - self._last_write >= self.WRITE_EVERY_S:
                 self.flush()
             return
         self.flush()  # the file keeps the told order
@@ -606,17 +607,29 @@ class EvaluationLog(EvaluationRows):
         self._write(self._csv_text(first, A, evaluation, generation, wall_time, phys))
         self._keep(first, A, evaluation, generation, wall_time, phys)
 
+    def _can_wait(self, A: Any, evaluation: Any, wall_time: float | None) -> bool:
+        """Whether a told batch may wait to be written in a block: a flight's metrics, one per row, none of their
+        dicts handed out (its text then comes from the result rows alone), no error, a wall time, an open file."""
+        return bool(
+            self._fh is not None
+            and len(A)
+            and not evaluation.errors
+            and wall_time is not None
+            and self._flight_metrics(evaluation.metrics)
+            and len(evaluation.metrics) == len(A)
+        )
+
     def flush(self) -> None:
-        """Write the told batches still waiting (consecutive ones flown with one configuration as one block)."""
-        waiting, self._waiting, self._waiting_rows = self._waiting, [], 0
-        self._written = time.monotonic()
-        while waiting:
-            config = waiting[0].metrics.config
+        """Write the told batches that wait (consecutive ones flown with one configuration as one block)."""
+        self._last_write = time.monotonic()
+        while self._waiting:
+            config = self._waiting[0].metrics.config
             k = 1
-            while k < len(waiting) and (waiting[k].metrics.config is config or waiting[k].metrics.config == config):
+            while k < len(self._waiting) and self._waiting[k].metrics.config in (config,):  # `is`, else ==
                 k += 1
-            self._write_block(waiting[:k])
-            waiting = waiting[k:]
+            self._write_block(self._waiting[:k])
+            del self._waiting[:k]  # only once written: a failed write leaves them waiting (and the log refusing)
+            self._waiting_rows = sum(len(b.X) for b in self._waiting)
 
     def _write_block(self, block: list[_Batch]) -> None:
         """Write told batches of one flight configuration as one block of lines; keep each for the Parquet copy."""
@@ -640,6 +653,8 @@ class EvaluationLog(EvaluationRows):
             start = end
 
     def _write(self, text: str) -> None:
+        if self._write_error is not None:  # the file may end in part of a block: nothing more goes after it
+            raise self._failed_again()
         try:
             if self._fh is None:  # appended without open() (or after close()): to the end of the file
                 with self.path.open("a", newline="", encoding="utf-8") as fh:
@@ -648,7 +663,14 @@ class EvaluationLog(EvaluationRows):
                 self._fh.write(text)
                 self._fh.flush()
         except OSError as exc:
-            raise self._failed(exc) from None
+            self._write_error = self._failed(exc)
+            raise self._write_error from None
+
+    def _failed_again(self) -> WriteFailed:
+        first = self._write_error
+        err = WriteFailed(f"{first}; nothing more was written after that failure")
+        err.errno = getattr(first, "errno", None)
+        return err
 
     def _keep(self, first: int, A: Any, evaluation: Any, generation: int, wall_time: float, phys: Any) -> None:
         """Keep a batch for the Parquet copy while every batch can be typed without the CSV (else drop them all)."""

@@ -395,12 +395,14 @@ def test_flight_log_written_in_blocks_is_byte_identical_to_batch_by_batch(tmp_pa
     now.open(0)
     later.open(0)
     first = 0
+    per_batch = [(tmp_path / "now.flights.csv").read_bytes().decode()]  # the header, then each batch's own text
     for k, X in enumerate(batches):
         ev = obj.evaluate(X)
         if k == 2:  # a flight that raised: not a block, written at once after what waits
             ev = Evaluation(fitness=ev.fitness, metrics=ev.metrics, errors=((1, "E: boom, twice"),))
         if k == 3:  # a dict handed out and changed before the append: formatted from the dicts, at once
             ev.metrics[0]["rmse"] = -1.0
+        per_batch.append(now.csv_text(first, X, ev, k // 2, 0.25 * k + 1e-7))
         for log in (now, later):
             log.append(first, X, ev, k // 2, 0.25 * k + 1e-7)
         if k == 4:
@@ -413,7 +415,8 @@ def test_flight_log_written_in_blocks_is_byte_identical_to_batch_by_batch(tmp_pa
     assert later._waiting_rows == 6  # batches 4 and 5 wait
     later.flush()
     text = (tmp_path / "later.flights.csv").read_bytes()
-    assert text == (tmp_path / "now.flights.csv").read_bytes() and text.count(b"\r\n") == 19
+    assert text == (tmp_path / "now.flights.csv").read_bytes() == "".join(per_batch).encode()
+    assert text.count(b"\r\n") == 19
     lines = text.decode().splitlines()
     assert lines[10].split(",")[later.columns.index("rmse")] == "-1.0"
     assert lines[14].split(",")[later.columns.index("rmse")] != "-2.0"
@@ -481,3 +484,52 @@ def test_a_run_log_covers_every_checkpoint_and_a_stopped_run_keeps_every_told_ro
              flight_log=tmp_path / "s.flights.csv", checkpoint_every=30.0)  # fmt: skip
     assert (tmp_path / "s.flights.csv").read_bytes().count(b"\r\n") == 9
     assert read_checkpoint(tmp_path / "s.ckpt.json")["run"]["evaluations"] == 8
+
+
+def test_after_a_failed_log_write_no_checkpoint_covers_rows_that_are_not_in_the_log(
+    tmp_path: Path, monkeypatch
+) -> None:
+    """A write of waiting rows fails (a full disk) in the flush before a checkpoint: the run stops with WriteFailed,
+    the log refuses every later write (its file may end in part of a block), so the checkpoint written on the way
+    out covers only what the file holds, and the resumed run ends with every evaluation exactly once, in order."""
+    import errno
+    import math
+
+    from tuners import make_tuner, tune
+    from tuners._io import EvaluationLog
+    from tuners.objective import FlightObjective
+    from tuners.run import read_checkpoint
+
+    monkeypatch.setattr(EvaluationLog, "WRITE_EVERY_S", math.inf)
+    writes = {"n": 0, "fail": 2}
+
+    class FullDisk:  # the log's open file; its second write fails once
+        def __init__(self, fh) -> None:
+            self.fh = fh
+
+        def write(self, text: str) -> int:
+            writes["n"] += 1
+            if writes["n"] == writes["fail"]:
+                self.fh.write(text[: len(text) // 2])  # part of the block reached the disk
+                raise OSError(errno.ENOSPC, "No space left on device")
+            return self.fh.write(text)
+
+        def __getattr__(self, name: str):
+            return getattr(self.fh, name)
+
+    opened = EvaluationLog.open
+
+    def open_full(self, keep: int) -> None:
+        opened(self, keep)
+        self._fh = FullDisk(self._fh)
+
+    monkeypatch.setattr(EvaluationLog, "open", open_full)
+    obj = FlightObjective("spiral", duration=0.3)
+    ckpt, csv_path = tmp_path / "r.ckpt.json", tmp_path / "r.flights.csv"
+    with pytest.raises(WriteFailed, match="No space left on device"):
+        tune(make_tuner("random", batch_size=4, seed=1), obj, 12, checkpoint=ckpt, flight_log=csv_path)
+    assert read_checkpoint(ckpt)["run"]["evaluations"] == 4  # the first write's rows, not the lost ones
+    writes["fail"] = -1
+    tune(make_tuner("random", batch_size=4, seed=1), obj, 12, checkpoint=ckpt, flight_log=csv_path, resume=True)
+    lines = csv_path.read_text().splitlines()
+    assert [int(r.split(",")[0]) for r in lines[1:]] == list(range(12))
