@@ -635,21 +635,20 @@ class EvaluationLog(EvaluationRows):
         """Write told batches of one flight configuration as one block of lines; keep each for the Parquet copy."""
         import numpy as np
 
-        flight = sys.modules["quadmpc_env.flight"]  # a waiting batch's metrics are a BatchMetrics
+        from tuners.objective import Evaluation  # loaded already: a waiting batch's metrics are a flight's
+
+        told = [Evaluation(fitness=b.fitness, metrics=b.metrics) for b in block]
         A = np.concatenate([b.X for b in block]) if len(block) > 1 else block[0].X
         phys = self._physical(A)
-        told = _Told(
-            np.concatenate([b.fitness for b in block]), flight.BatchMetrics.concat([b.metrics for b in block]), ()
-        )
         numbers = [str(i) for b in block for i in range(b.first, b.first + len(b.X))]
         generations = [t for b in block for t in [str(b.generation)] * len(b.X)]
         walls = [t for b in block for t in [_wall_text(b.wall_time)] * len(b.X)]
-        self._write(self._block_text(numbers, generations, walls, A, told, phys))
+        self._write(self._block_text(numbers, generations, walls, A, Evaluation.concat(told), phys))
         start = 0
-        for b in block:
+        for b, ev in zip(block, told, strict=True):
             end = start + len(b.X)
             own = None if phys is None else (phys[0][start:end], phys[1])
-            self._keep(b.first, b.X, _Told(b.fitness, b.metrics, ()), b.generation, b.wall_time, own)
+            self._keep(b.first, b.X, ev, b.generation, b.wall_time, own)
             start = end
 
     def _write(self, text: str) -> None:
@@ -806,14 +805,6 @@ class EvaluationLog(EvaluationRows):
                 cols[name] = V[:, i].astype(np.int64) if is_int else V[:, i]
         schema = self.arrow_schema()
         return pa.table({c: pa.array(cols[c], type=schema[c]) for c in self.columns})
-
-
-class _Told(NamedTuple):
-    """What :class:`EvaluationLog` formats of a told batch's Evaluation (a waiting one's, or a block's)."""
-
-    fitness: Any
-    metrics: Any
-    errors: tuple[tuple[int, str], ...]
 
 
 class _Batch(NamedTuple):
