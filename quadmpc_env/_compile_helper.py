@@ -68,6 +68,7 @@ def jobs(flight_args: tuple[Any, ...]) -> list[tuple[str, Any, tuple[Any, ...]]]
 
     f8, i8 = types.float64, types.int64
     a1, a2, a3, ia1 = f8[::1], f8[:, ::1], f8[:, :, ::1], i8[::1]
+    trig = types.UniTuple(f8, 6)  # type: ignore[no-untyped-call]  # model.euler_trig's
     work, _, out = flight_args
     return [
         ("pid_coefficients", pid.pid_coefficients, (f8, f8, f8, f8, f8, a1)),
@@ -75,7 +76,7 @@ def jobs(flight_args: tuple[Any, ...]) -> list[tuple[str, Any, tuple[Any, ...]]]
         ("cholesky", boxqp.cholesky, (a2, i8, a2)),
         ("active_set", boxqp.active_set, (a2, a1, a1, a1, a1, a2, a3, ia1)),
         ("pid_step", pid.pid_step, (a1, a1, f8)),
-        ("state_derivative", model.state_derivative, (a1, a1, f8, a1, a1)),
+        ("state_derivative", model.state_derivative, (a1, trig, a1, f8, a1, a1)),
         ("finalize", closed_loop.finalize, (work, i8, i8, out)),
     ]
 

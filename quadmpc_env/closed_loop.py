@@ -4,6 +4,7 @@ A control period at ``t_k = k dt``:
 
 1. :func:`observe`: the controllers' view ``y`` of the plant state ``x``, exact (under a scenario,
    :func:`observe_scenario`: noisy and delayed, ``realism.sense``);
+   then :func:`view_trig`: the sines and cosines of its Euler angles, computed once for the period;
 2. :func:`altitude_qp`: the altitude QP of eqs. (12)-(16); the engine solves it; :func:`thrust` applies the
    first move (eq. (17)) -> U1;
 3. :func:`planar_qp`: the x and y QPs of eqs. (18)-(20) with that U1; the engine solves them -> u_x, u_y
@@ -12,7 +13,8 @@ A control period at ``t_k = k dt``:
    angular accelerations;
 5. :func:`apply_inputs`: :func:`torques` (eq. (26), ``U2..U4 = I u``), then :func:`saturate` (the limits of
    section 3.2) -> the U held over the period;
-6. :func:`plant_step`: RK4 of eq. (6) over ``[t_k, t_k+1]`` (under a scenario, :func:`plant_step_scenario`:
+6. :func:`plant_step`: RK4 of eq. (6) over ``[t_k, t_k+1]``, its first stage with step 1's sines and cosines (under a
+   scenario, :func:`plant_step_scenario`:
    in moving air, with rotor dynamics, ``realism.scenario_plant_step``);
 7. :func:`measure`: the true state at ``t_k+1``: :func:`track_error` (its eq. (35) sample), the effort metrics
    (:func:`effort`), then :func:`divergence` -> a status.
@@ -52,8 +54,15 @@ from quadmpc_env.config import (
     C_Y0,
     C_Z0,
 )  # fmt: skip
-from quadmpc_env.model import M_G, M_IX, M_IY, M_IZ, M_M, rk4_calm, rotor_speed_tuple
-from quadmpc_env.mpc import REF_P, REF_V, altitude_problem, attitude_references, planar_problem, prediction_matrices
+from quadmpc_env.model import M_G, M_IX, M_IY, M_IZ, M_M, euler_trig, rk4_calm, rotor_speed_tuple
+from quadmpc_env.mpc import (
+    REF_P,
+    REF_V,
+    altitude_problem,
+    attitude_references_at,
+    planar_problem,
+    prediction_matrices,
+)
 from quadmpc_env.params import PARAM_NAMES
 from quadmpc_env.pid import pid_coefficients, pid_step
 from quadmpc_env.realism import X_DELAY_STEPS, X_ROTORS, X_SENSE, hover_rotor_speed, scenario_plant_step, sense
@@ -268,12 +277,21 @@ def observe_scenario(w: FlightWork, k: int) -> None:
 
 
 @inline_kernel
-def altitude_qp(w: FlightWork, r: FloatArray) -> float:
-    """Fill the altitude QP (``w.hess[SUB_Z]``, ``w.qp[QP_Z]``) for reference sample ``r``; returns U1_ref [N]."""
+def view_trig(w: FlightWork) -> tuple[float, float, float, float, float, float]:
+    """The sines and cosines of the Euler angles the controllers see (``model.euler_trig`` of ``w.y``), computed
+    once per period after :func:`observe` and handed to :func:`altitude_qp`, :func:`attitude_loop` and, in the ideal
+    flight, where ``y`` is ``x`` exactly, :func:`plant_step`."""
+    return euler_trig(w.y)
+
+
+@inline_kernel
+def altitude_qp(w: FlightWork, r: FloatArray, t: tuple[float, float, float, float, float, float]) -> float:
+    """Fill the altitude QP (``w.hess[SUB_Z]``, ``w.qp[QP_Z]``) for reference sample ``r``; returns U1_ref [N].
+    ``t``: :func:`view_trig`."""
     q = w.qp[QP_Z]
     return float(altitude_problem(
-        w.y, r, w.ctrl[M_M], w.ctrl[M_G], w.cfg[C_DT], w.mpc_m[SUB_Z], w.mpc_f[SUB_Z], w.pv[P_RZ], w.pv[P_U1B],
-        w.hess[SUB_Z], q[V_F], q[V_LB], q[V_UB],
+        w.y, t[1], t[3], r, w.ctrl[M_M], w.ctrl[M_G], w.cfg[C_DT], w.mpc_m[SUB_Z], w.mpc_f[SUB_Z], w.pv[P_RZ],
+        w.pv[P_U1B], w.hess[SUB_Z], q[V_F], q[V_LB], q[V_UB],
     ))  # fmt: skip
 
 
@@ -295,13 +313,16 @@ def planar_qp(w: FlightWork, r: FloatArray, u1: float) -> tuple[float, float]:
 
 
 @inline_kernel
-def attitude_loop(w: FlightWork, ux: float, uy: float) -> tuple[float, float, float]:
+def attitude_loop(
+    w: FlightWork, ux: float, uy: float, t: tuple[float, float, float, float, float, float]
+) -> tuple[float, float, float]:
     """Eq. (22) -> ``w.att``, then the three PIDs of eq. (25); returns the angular accelerations (phi, theta, psi).
 
-    Errors are reference minus measured angle (see ``pid.py`` on the sign).
+    Errors are reference minus measured angle (see ``pid.py`` on the sign). ``t``: :func:`view_trig` (eq. (22)
+    reads the measured yaw's sine and cosine).
     """
     y = w.y
-    phi_r, theta_r = attitude_references(ux, uy, y[5])
+    phi_r, theta_r = attitude_references_at(ux, uy, t[4], t[5])
     w.att[PID_PHI] = phi_r
     w.att[PID_THETA] = theta_r
     w.att[PID_PSI] = 0.0
@@ -351,8 +372,11 @@ def apply_inputs(w: FlightWork, u1: float, a_phi: float, a_theta: float, a_psi: 
 
 
 @inline_kernel
-def plant_step(w: FlightWork, k: int) -> None:
+def plant_step(w: FlightWork, k: int, t: tuple[float, float, float, float, float, float]) -> None:
     """The ideal plant over control period k: RK4 of eq. (6) with ``w.u`` held (``substeps`` steps of dt/substeps).
+
+    ``t`` is ``model.euler_trig`` of the plant state ``w.x`` at the period's start, the RK4's first stage's: in the
+    ideal flight :func:`view_trig` (:func:`observe` makes ``y`` equal ``x``, bit for bit).
 
     ``w.ua`` gets the inputs applied (``w.u``) and ``w.x[12:16]`` the rotor speeds eq. (7) inverted gives for
     ``w.u`` (the speeds of the gyroscopic term).
@@ -360,7 +384,7 @@ def plant_step(w: FlightWork, k: int) -> None:
     x = w.x
     u = w.u
     o1, o2, o3, o4 = rotor_speed_tuple(u, w.plant)
-    rk4_calm(x, u, o1 - o2 + o3 - o4, w.cfg[C_DT], int(w.cfg[C_SUBSTEPS]), w.plant, w.rk)
+    rk4_calm(x, u, o1 - o2 + o3 - o4, w.cfg[C_DT], int(w.cfg[C_SUBSTEPS]), w.plant, w.rk, t)
     x[12] = o1
     x[13] = o2
     x[14] = o3
@@ -563,4 +587,5 @@ __all__ = [
     "thrust",
     "torques",
     "track_error",
+    "view_trig",
 ]

@@ -137,7 +137,7 @@ class QuadrotorModel:
         u = _as_vector(U, 4, "U")
         mp = self.as_array()
         out = np.empty(12)
-        state_derivative(s, u, residual_rotor_speed(u, mp), mp, out)
+        state_derivative(s, euler_trig(s), u, residual_rotor_speed(u, mp), mp, out)
         return out
 
     def rotor_speeds(self, U: FloatArray) -> FloatArray:
@@ -225,6 +225,14 @@ def residual_rotor_speed(U: FloatArray, mp: FloatArray) -> float:
 
 
 @inline_kernel
+def euler_trig(s: FloatArray) -> tuple[float, float, float, float, float, float]:
+    """The sines and cosines of the Euler angles ``s[3:6]`` that eq. (6) reads: ``(sin phi, cos phi, sin theta,
+    cos theta, sin psi, cos psi)``. A control period computes them once for the state at its start and hands them to
+    every kernel that needs them (``closed_loop``): the MPC's altitude model, eq. (22), the RK4's first stage."""
+    return math.sin(s[3]), math.cos(s[3]), math.sin(s[4]), math.cos(s[4]), math.sin(s[5]), math.cos(s[5])
+
+
+@inline_kernel
 def airspeed_derivative(
     s: FloatArray,
     u1: float,
@@ -243,12 +251,26 @@ def airspeed_derivative(
     The translational drag acts on the airspeed, the velocity relative to the air: ``-K_x (xd - w_x)`` and likewise
     for y and z (in calm air, eq. (6) as printed: ``x - 0.0`` is ``x`` exactly, so calm air changes no bit).
     """
-    sphi = math.sin(s[3])
-    cphi = math.cos(s[3])
-    sth = math.sin(s[4])
-    cth = math.cos(s[4])
-    spsi = math.sin(s[5])
-    cpsi = math.cos(s[5])
+    airspeed_derivative_at(s, euler_trig(s), u1, u2, u3, u4, omega_r, wx, wy, wz, mp, out)
+
+
+@inline_kernel
+def airspeed_derivative_at(
+    s: FloatArray,
+    t: tuple[float, float, float, float, float, float],
+    u1: float,
+    u2: float,
+    u3: float,
+    u4: float,
+    omega_r: float,
+    wx: float,
+    wy: float,
+    wz: float,
+    mp: FloatArray,
+    out: FloatArray,
+) -> None:
+    """:func:`airspeed_derivative` with the Euler angles' sines and cosines given: ``t = euler_trig(s)``."""
+    sphi, cphi, sth, cth, spsi, cpsi = t
     m = mp[M_M]
     ix = mp[M_IX]
     iy = mp[M_IY]
@@ -272,9 +294,16 @@ def airspeed_derivative(
 
 
 @kernel
-def state_derivative(s: FloatArray, U: FloatArray, omega_r: float, mp: FloatArray, out: FloatArray) -> None:
-    """Eq. (6), corrected (module docstring), in calm air, written into ``out`` (12,)."""
-    airspeed_derivative(s, U[0], U[1], U[2], U[3], omega_r, 0.0, 0.0, 0.0, mp, out)
+def state_derivative(
+    s: FloatArray,
+    t: tuple[float, float, float, float, float, float],
+    U: FloatArray,
+    omega_r: float,
+    mp: FloatArray,
+    out: FloatArray,
+) -> None:
+    """Eq. (6), corrected (module docstring), in calm air, written into ``out`` (12,); ``t = euler_trig(s)``."""
+    airspeed_derivative_at(s, t, U[0], U[1], U[2], U[3], omega_r, 0.0, 0.0, 0.0, mp, out)
 
 
 @kernel
@@ -284,31 +313,43 @@ def rk4_step(s: FloatArray, U: FloatArray, dt: float, substeps: int, mp: FloatAr
     ``work`` is a (5, >= 12) scratch array (no allocation in the hot loop). The rotor speeds depend on U
     only, so the gyroscopic speed is computed once per call.
     """
-    rk4_calm(s, U, residual_rotor_speed(U, mp), dt, substeps, mp, work)
+    rk4_calm(s, U, residual_rotor_speed(U, mp), dt, substeps, mp, work, euler_trig(s))
 
 
 @inline_kernel
 def rk4_calm(
-    s: FloatArray, U: FloatArray, omega_r: float, dt: float, substeps: int, mp: FloatArray, work: FloatArray
+    s: FloatArray,
+    U: FloatArray,
+    omega_r: float,
+    dt: float,
+    substeps: int,
+    mp: FloatArray,
+    work: FloatArray,
+    t0: tuple[float, float, float, float, float, float],
 ) -> None:
-    """:func:`rk4_step` with the gyroscopic speed ``omega_r`` given (the nominal flight's plant step)."""
+    """:func:`rk4_step` with the gyroscopic speed ``omega_r`` given (the nominal flight's plant step), and the sines
+    and cosines of ``s``'s Euler angles at entry, ``t0 = euler_trig(s)``: the first stage's, which the control period
+    has already computed for its controllers (a sixth of the step's ``sin``/``cos`` calls)."""
     h = dt / substeps
     k1 = work[0]
     k2 = work[1]
     k3 = work[2]
     k4 = work[3]
     tmp = work[4]
-    for _ in range(substeps):
-        state_derivative(s, U, omega_r, mp, k1)
+    t = t0
+    for n in range(substeps):
+        if n > 0:
+            t = euler_trig(s)
+        state_derivative(s, t, U, omega_r, mp, k1)
         for i in range(12):
             tmp[i] = s[i] + 0.5 * h * k1[i]
-        state_derivative(tmp, U, omega_r, mp, k2)
+        state_derivative(tmp, euler_trig(tmp), U, omega_r, mp, k2)
         for i in range(12):
             tmp[i] = s[i] + 0.5 * h * k2[i]
-        state_derivative(tmp, U, omega_r, mp, k3)
+        state_derivative(tmp, euler_trig(tmp), U, omega_r, mp, k3)
         for i in range(12):
             tmp[i] = s[i] + h * k3[i]
-        state_derivative(tmp, U, omega_r, mp, k4)
+        state_derivative(tmp, euler_trig(tmp), U, omega_r, mp, k4)
         for i in range(12):
             s[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
@@ -340,6 +381,8 @@ __all__ = [
     "X_ROTOR",
     "QuadrotorModel",
     "airspeed_derivative",
+    "airspeed_derivative_at",
+    "euler_trig",
     "residual_rotor_speed",
     "rk4_calm",
     "rk4_step",

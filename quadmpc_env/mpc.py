@@ -121,6 +121,8 @@ def linear_term(F: FloatArray, beta: float, e0: float, e1: float, f: FloatArray)
 @inline_kernel
 def altitude_problem(
     s: FloatArray,
+    cphi: float,
+    cth: float,
     r: FloatArray,
     m: float,
     g: float,
@@ -136,9 +138,10 @@ def altitude_problem(
 ) -> float:
     """Fill the altitude QP (eqs. (12)-(16)) for the measured state ``s``; returns ``U1_ref`` [N].
 
+    ``cphi``, ``cth`` are the cosines of ``s``'s roll and pitch (``model.euler_trig``, computed once per period).
     ``r`` is the reference at this instant: position, velocity, acceleration (``REF_P``, ``REF_V``, ``REF_A``).
     """
-    cc = math.cos(s[3]) * math.cos(s[4])
+    cc = cphi * cth
     if cc < MIN_VERTICAL_FACTOR:
         cc = MIN_VERTICAL_FACTOR
     u1ref = m * (r[REF_A + 2] + g) / cc
@@ -194,8 +197,12 @@ def planar_problem(
 @inline_kernel
 def attitude_references(ux: float, uy: float, psi: float) -> tuple[float, float]:
     """Eq. (22) solved for ``(phi_ref, theta_ref)`` given the measured yaw (arguments clipped to [-1, 1])."""
-    sp = math.sin(psi)
-    cp = math.cos(psi)
+    return attitude_references_at(ux, uy, math.sin(psi), math.cos(psi))
+
+
+@inline_kernel
+def attitude_references_at(ux: float, uy: float, sp: float, cp: float) -> tuple[float, float]:
+    """:func:`attitude_references` with the measured yaw's sine ``sp`` and cosine ``cp`` given."""
     a = ux * sp - uy * cp
     a = clip(a, -1.0, 1.0)
     phi_ref = math.asin(a)
@@ -213,6 +220,7 @@ __all__ = [
     "REF_V",
     "altitude_problem",
     "attitude_references",
+    "attitude_references_at",
     "linear_term",
     "planar_problem",
     "prediction_matrices",

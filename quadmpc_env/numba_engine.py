@@ -53,6 +53,7 @@ from quadmpc_env.closed_loop import (
     start_flight,
     start_mpc,
     thrust,
+    view_trig,
 )  # fmt: skip
 from quadmpc_env.config import C_NSTEPS
 from quadmpc_env.realism import FlightScenario
@@ -99,7 +100,8 @@ def _flight_kernel(
                 observe_scenario(w, k)
             else:
                 observe(w, k)
-            u1ref = altitude_qp(w, ref[k])
+            t = view_trig(w)  # once per period; in the ideal flight also the plant's (y is x)
+            u1ref = altitude_qp(w, ref[k], t)
             ok = cholesky(hz, nc, lz)
             sz, _ = solve_box_qps(hz, lz, ok, qz, w.qpv, w.qpm, w.qpi)  # the altitude QP alone
             u1 = thrust(w, u1ref)
@@ -107,12 +109,12 @@ def _flight_kernel(
             ok = cholesky(hxy, nc, lxy)  # one factorization for the x and the y QP (same Hessian)
             sx, sy = solve_box_qps(hxy, lxy, ok, qxy, w.qpv, w.qpm, w.qpi)
             count_fallbacks(w, sz, sx, sy)
-            a_phi, a_theta, a_psi = attitude_loop(w, qxy[0, V_X, 0] + uxr, qxy[1, V_X, 0] + uyr)
+            a_phi, a_theta, a_psi = attitude_loop(w, qxy[0, V_X, 0] + uxr, qxy[1, V_X, 0] + uyr, t)
             apply_inputs(w, u1, a_phi, a_theta, a_psi)
             if realism:
                 plant_step_scenario(w, k)
             else:
-                plant_step(w, k)
+                plant_step(w, k, t)
             status = measure(w, ref[k + 1], k)
             steps = k + 1
             if record:

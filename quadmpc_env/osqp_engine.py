@@ -39,6 +39,7 @@ from quadmpc_env.closed_loop import (
     start_flight,
     start_mpc,
     thrust,
+    view_trig,
 )  # fmt: skip
 from quadmpc_env.config import C_NSTEPS
 from quadmpc_env.realism import FlightScenario
@@ -116,7 +117,7 @@ def _begin(w: FlightWork, record: bool) -> None:
 @announced_entry_kernel("the OSQP engine's compiled steps")
 def _altitude(w: FlightWork, k: int) -> float:
     observe_scenario(w, k)
-    return altitude_qp(w, w.ref[k])
+    return altitude_qp(w, w.ref[k], view_trig(w))
 
 
 @announced_entry_kernel("the OSQP engine's compiled steps")
@@ -129,7 +130,7 @@ def _planar(w: FlightWork, k: int, u1ref: float) -> tuple[float, float, float]:
 @announced_entry_kernel("the OSQP engine's compiled steps")
 def _end_period(w: FlightWork, k: int, u1: float, uxr: float, uyr: float, failed: int, record: bool) -> int:
     count_fallbacks(w, -1 if failed > 0 else 1, -1 if failed > 1 else 1, -1 if failed > 2 else 1)
-    a_phi, a_theta, a_psi = attitude_loop(w, w.qp[QP_X, V_X, 0] + uxr, w.qp[QP_Y, V_X, 0] + uyr)
+    a_phi, a_theta, a_psi = attitude_loop(w, w.qp[QP_X, V_X, 0] + uxr, w.qp[QP_Y, V_X, 0] + uyr, view_trig(w))
     apply_inputs(w, u1, a_phi, a_theta, a_psi)
     plant_step_scenario(w, k)
     status = measure(w, w.ref[k + 1], k)

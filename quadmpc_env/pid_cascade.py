@@ -44,7 +44,6 @@ always runs the compiled kernels below.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any, ClassVar, cast
 
@@ -67,6 +66,7 @@ from quadmpc_env.closed_loop import (
     record_start,
     record_step,
     start_flight,
+    view_trig,
 )  # fmt: skip
 from quadmpc_env.config import C_DT, C_NSTEPS, C_UMAX, FlightConfig
 from quadmpc_env.errors import InvalidConfig
@@ -229,6 +229,8 @@ def cascade_coefficients(pv: FloatArray, dt: float, outc: FloatArray) -> None:
 @inline_kernel
 def position_step(
     s: FloatArray,
+    cphi: float,
+    cth: float,
     r: FloatArray,
     feedforward: float,
     m: float,
@@ -240,13 +242,14 @@ def position_step(
 ) -> tuple[float, float, float]:
     """The outer loop of one control period: returns ``(U1, u_x, u_y)`` (module docstring, steps 1-3).
 
-    ``r`` is the reference sample (``mpc.REF_*`` columns); ``feedforward`` multiplies the reference acceleration
-    added to the PID outputs (0 or 1).
+    ``cphi``, ``cth`` are the cosines of ``s``'s roll and pitch (``closed_loop.view_trig``); ``r`` is the reference
+    sample (``mpc.REF_*`` columns); ``feedforward`` multiplies the reference acceleration added to the PID outputs
+    (0 or 1).
     """
     ax = pid_step(outc[AXIS_X], outs[AXIS_X], r[REF_P] - s[0]) + feedforward * r[REF_A]
     ay = pid_step(outc[AXIS_Y], outs[AXIS_Y], r[REF_P + 1] - s[1]) + feedforward * r[REF_A + 1]
     az = pid_step(outc[AXIS_Z], outs[AXIS_Z], r[REF_P + 2] - s[2]) + feedforward * r[REF_A + 2]
-    cc = math.cos(s[3]) * math.cos(s[4])
+    cc = cphi * cth
     if cc < MIN_VERTICAL_FACTOR:
         cc = MIN_VERTICAL_FACTOR
     u1 = clip(m * (g + az) / cc, 0.0, u1b)  # eq. (8), z row, solved for U1
@@ -285,10 +288,11 @@ def fly_cascade_flight(w: FlightWork, feedforward: float, outer: FloatArray, rec
     steps = 0
     for k in range(n_steps):
         observe(w, k)
-        u1, ux, uy = position_step(w.y, ref[k], feedforward, m, g, umax, u1b, outc, outs)
-        a_phi, a_theta, a_psi = attitude_loop(w, ux, uy)
+        t = view_trig(w)
+        u1, ux, uy = position_step(w.y, t[1], t[3], ref[k], feedforward, m, g, umax, u1b, outc, outs)
+        a_phi, a_theta, a_psi = attitude_loop(w, ux, uy, t)
         apply_inputs(w, u1, a_phi, a_theta, a_psi)
-        plant_step(w, k)
+        plant_step(w, k, t)
         status = measure(w, ref[k + 1], k)
         steps = k + 1
         if record:

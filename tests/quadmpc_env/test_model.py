@@ -102,6 +102,27 @@ def test_rk4_is_fourth_order() -> None:
     assert 12 < errs[0] / errs[1] < 20  # 2^4 = 16
 
 
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_rk4_step_is_the_classic_scheme_on_eq6_bit_for_bit(substeps: int, rng: np.random.Generator) -> None:
+    """The compiled RK4 (whose first stage takes the sines and cosines its caller computed) against the textbook
+    scheme on ``derivatives``, written here in the same operation order: equal to the last bit, with more than one
+    substep too (the later substeps' first stages compute their own)."""
+    m = QuadrotorModel()
+    for _ in range(20):
+        s0 = np.concatenate([rng.normal(0, 1, 3), rng.normal(0, 0.3, 3), rng.normal(0, 0.5, 3), rng.normal(0, 1, 3)])
+        U = np.array([10.0, 0.0, 0.0, 0.0]) + rng.normal(0, [1.0, 0.05, 0.05, 0.01])
+        dt = 0.01
+        h = dt / substeps
+        s = s0.copy()
+        for _ in range(substeps):
+            k1 = m.derivatives(s, U)
+            k2 = m.derivatives(s + 0.5 * h * k1, U)
+            k3 = m.derivatives(s + 0.5 * h * k2, U)
+            k4 = m.derivatives(s + h * k3, U)
+            s = s + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        assert np.array_equal(m.step(s0, U, dt, substeps), s)
+
+
 def test_bad_shapes_and_values_raise() -> None:
     m = QuadrotorModel()
     with pytest.raises(ValueError, match=r"state must have shape \(12,\)"):

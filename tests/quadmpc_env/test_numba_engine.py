@@ -54,6 +54,20 @@ def test_threads_bundles_and_horizons_do_not_change_a_flight(monkeypatch: pytest
         assert q.fly(A[i], "composite", duration=6.0).metrics == serial.metrics(i)
 
 
+@pytest.mark.parametrize("substeps", [1, 2])
+def test_every_period_of_a_flight_is_one_plant_step_from_its_recorded_state(substeps: int) -> None:
+    """The flight loop computes the sines and cosines of the state once per period, for the controllers and the
+    plant's first RK4 stage: each recorded state must be ``QuadrotorModel.step`` (which computes its own) of the one
+    before with the period's inputs, bit for bit, on a tuned and on a random controller."""
+    rng = np.random.default_rng(3)
+    model = q.QuadrotorModel()
+    for action in (q.encode(q.DEFAULT_PARAMS), rng.uniform(-0.5, 0.5, 28)):
+        f = q.fly(action, "complex_helical", duration=4.0, substeps=substeps)
+        assert len(f.t) > 100 and np.abs(f.attitude).max() > 1e-3  # a flight that tilts, not a hover at zero
+        for k in range(len(f.t) - 1):
+            assert np.array_equal(model.step(f.state[k], f.inputs[k], f.config.dt, substeps), f.state[k + 1]), k
+
+
 def test_a_failing_flight_in_a_thread_raises_in_the_caller(monkeypatch: pytest.MonkeyPatch) -> None:
     def broken(w: object, record: bool, out: np.ndarray) -> None:
         raise RuntimeError("boom")
