@@ -20,7 +20,10 @@ problems of the planar MPC call :func:`solve_box_qps` with one factor, and when 
 minimizer lies inside the box (the usual case) a solve costs two triangular solves.
 
 The flight kernel calls one solver for all three QPs of a control period, :func:`solve_box_qps`: for the x and
-y problems of the planar MPC together (one Hessian, one factor), and for the altitude problem alone.
+y problems of the planar MPC together (one Hessian, one factor), and for the altitude problem alone. It factors the
+Hessian itself, with the forward substitutions folded into the factorization (:func:`factor_and_forward`): both are
+chains of square roots and divisions, and the solve's next row can start as soon as the factor's next column is
+known (the same operations in the same order as :func:`cholesky` then :func:`cholesky_solve`, so the same bits).
 One solver instead of two is one kernel less to compile on a cold start (:func:`solve_box_qp_factored`, the
 single-QP solver, is what :func:`solve_box_qp` and the tests use; the pair solver's results are its results, bit
 for bit). What every QP runs (the triangular solves, the clipping into the box) is inlined into it; the active-set
@@ -90,26 +93,62 @@ def cholesky_solve(L: FloatArray, b: FloatArray, sign: float, n: int, y: FloatAr
 
 
 @inline_kernel
-def unconstrained_pair(L: FloatArray, f1: FloatArray, f2: FloatArray, n: int, y1: FloatArray, y2: FloatArray) -> None:
-    """The unconstrained minimizers ``y = -H^{-1} f`` of two QPs with one factor ``L``: both triangular solves in one
-    pass (two independent chains, so each hides the other's division latency), each exactly :func:`cholesky_solve`
-    with ``sign = -1.0``."""
-    for i in range(n):
-        t1 = -f1[i]
-        t2 = -f2[i]
-        for k in range(i):
-            t1 -= L[i, k] * y1[k]
-            t2 -= L[i, k] * y2[k]
-        y1[i] = t1 / L[i, i]
-        y2[i] = t2 / L[i, i]
+def factor_and_forward(
+    A: FloatArray, n: int, L: FloatArray, f1: FloatArray, f2: FloatArray, pair: bool, y1: FloatArray, y2: FloatArray
+) -> bool:
+    """:func:`cholesky` of ``A[:n, :n]`` into ``L``, with the forward halves of the unconstrained minimizers' solves
+    (``L z = -f``, into ``y1``, and with ``pair`` into ``y2`` too) folded in; False if ``A`` is not positive definite.
+
+    Row j of the forward substitution needs rows <= j of ``L`` only, so it is solved as soon as column j is known:
+    it runs while the factorization waits on its next square root and divisions instead of after it (the solves are
+    chains of divisions, as the factorization is). Each entry is computed by the same operations in the same order
+    as :func:`cholesky` and then the forward half of :func:`cholesky_solve` with ``sign = -1.0``: the same bits.
+    """
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if s <= 0.0:
+            return False
+        ljj = math.sqrt(s)
+        L[j, j] = ljj
+        for i in range(j + 1, n):
+            t = A[i, j]
+            for k in range(j):
+                t -= L[i, k] * L[j, k]
+            L[i, j] = t / ljj
+        if pair:  # two independent chains in one pass: each hides the other's division latency
+            t1 = -f1[j]
+            t2 = -f2[j]
+            for k in range(j):
+                t1 -= L[j, k] * y1[k]
+                t2 -= L[j, k] * y2[k]
+            y1[j] = t1 / ljj
+            y2[j] = t2 / ljj
+        else:
+            t1 = -f1[j]
+            for k in range(j):
+                t1 -= L[j, k] * y1[k]
+            y1[j] = t1 / ljj
+    return True
+
+
+@inline_kernel
+def back_substitute(L: FloatArray, n: int, pair: bool, y1: FloatArray, y2: FloatArray) -> None:
+    """The back halves of the solves :func:`factor_and_forward` began: ``L' y = z`` in place, for ``y1`` and with
+    ``pair`` for ``y2`` too (in one pass); the operations of :func:`cholesky_solve`'s back half."""
     for i in range(n - 1, -1, -1):
         t1 = y1[i]
-        t2 = y2[i]
-        for k in range(i + 1, n):
-            t1 -= L[k, i] * y1[k]
-            t2 -= L[k, i] * y2[k]
+        if pair:
+            t2 = y2[i]
+            for k in range(i + 1, n):
+                t1 -= L[k, i] * y1[k]
+                t2 -= L[k, i] * y2[k]
+            y2[i] = t2 / L[i, i]
+        else:
+            for k in range(i + 1, n):
+                t1 -= L[k, i] * y1[k]
         y1[i] = t1 / L[i, i]
-        y2[i] = t2 / L[i, i]
 
 
 @kernel
@@ -159,33 +198,32 @@ def _not_positive_definite(lb: FloatArray, ub: FloatArray, x: FloatArray) -> int
 def solve_box_qps(
     H: FloatArray,
     L: FloatArray,
-    factored: bool,
     qs: FloatArray,
     work: FloatArray,
     mwork: FloatArray,
     iwork: IntArray,
 ) -> tuple[int, int]:
-    """One or two box QPs with one Hessian ``H`` and its factor ``L``: ``qs`` is (m, 5, n), m = 2 for the planar
-    MPC's x and y problems, m = 1 for the altitude MPC's problem; each ``qs[j]`` has the rows of :data:`QP_ROWS`.
+    """One or two box QPs with one Hessian ``H``: ``qs`` is (m, 5, n), m = 2 for the planar MPC's x and y problems,
+    m = 1 for the altitude MPC's problem; each ``qs[j]`` has the rows of :data:`QP_ROWS`. ``H`` is factored into
+    ``L`` here (:func:`cholesky`'s factor, bit for bit).
 
-    The unconstrained minimizers come from one pass (:func:`unconstrained_pair`; :func:`cholesky_solve` for one QP);
-    each QP then continues as :func:`solve_box_qp_from` does, with the first active-set iteration inline for the
-    usual faces (:func:`face_step`, the same arithmetic).
+    The factorization and the unconstrained minimizers' triangular solves share one pass
+    (:func:`factor_and_forward`, then :func:`back_substitute`); each QP then continues as
+    :func:`solve_box_qp_from` does, with the first active-set iteration inline for the usual faces
+    (:func:`face_step`, the same arithmetic).
     Returns the solve counts of ``qs[0]`` and ``qs[m - 1]`` (-1: see :func:`solve_box_qp_factored`); the results
-    are those of :func:`solve_box_qp_factored` calls, bit for bit.
+    are those of :func:`cholesky` and :func:`solve_box_qp_factored` calls, bit for bit.
     """
     m = qs.shape[0]
     q1 = qs[0]
     q2 = qs[m - 1]
-    if not factored:
+    n = qs.shape[2]
+    pair = m == 2
+    if not factor_and_forward(H, n, L, q1[_F], q2[_F], pair, q1[_Y0], q2[_Y0]):
         for j in range(m):
             _not_positive_definite(qs[j, _LB], qs[j, _UB], qs[j, _X])
         return -1, -1
-    n = qs.shape[2]
-    if m == 2:
-        unconstrained_pair(L, q1[_F], q2[_F], n, q1[_Y0], q2[_Y0])
-    else:
-        cholesky_solve(L, q1[_F], -1.0, n, q1[_Y0])
+    back_substitute(L, n, pair, q1[_Y0], q2[_Y0])
     s1 = 1
     s2 = 1
     for j in range(m):  # one copy to compile, not two
@@ -445,15 +483,16 @@ def box_qp(H: FloatArray, f: FloatArray, lb: FloatArray, ub: FloatArray) -> tupl
 __all__ = [
     "QP_ROWS",
     "active_set",
+    "back_substitute",
     "box_qp",
     "cholesky",
     "cholesky_solve",
     "clip_to_box",
     "face_step",
+    "factor_and_forward",
     "solve_box_qp",
     "solve_box_qp_factored",
     "solve_box_qp_from",
     "solve_box_qps",
-    "unconstrained_pair",
     "worst_multiplier",
 ]

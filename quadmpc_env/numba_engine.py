@@ -31,7 +31,7 @@ import numpy as np
 
 from quadmpc_env._jit import DISABLE_JIT, announced_entry_kernel
 from quadmpc_env._types import FloatArray
-from quadmpc_env.boxqp import cholesky, solve_box_qps
+from quadmpc_env.boxqp import solve_box_qps
 from quadmpc_env.closed_loop import (
     N_RESULT,
     S_OK,
@@ -41,7 +41,6 @@ from quadmpc_env.closed_loop import (
     control_horizon,
     count_fallbacks,
     finalize,
-    horizons,
     measure,
     observe,
     observe_scenario,
@@ -85,7 +84,6 @@ def _flight_kernel(
         if record:
             record_start(w)
         n_steps = int(w.cfg[C_NSTEPS])
-        nc, _ = horizons(w.pv)
         ref = w.ref
         hz = w.hess[SUB_Z]
         lz = w.chol[SUB_Z]
@@ -102,12 +100,10 @@ def _flight_kernel(
                 observe(w, k)
             t = view_trig(w)  # once per period; in the ideal flight also the plant's (y is x)
             u1ref = altitude_qp(w, ref[k], t)
-            ok = cholesky(hz, nc, lz)
-            sz, _ = solve_box_qps(hz, lz, ok, qz, w.qpv, w.qpm, w.qpi)  # the altitude QP alone
+            sz, _ = solve_box_qps(hz, lz, qz, w.qpv, w.qpm, w.qpi)  # the altitude QP alone
             u1 = thrust(w, u1ref)
             uxr, uyr = planar_qp(w, ref[k], u1)
-            ok = cholesky(hxy, nc, lxy)  # one factorization for the x and the y QP (same Hessian)
-            sx, sy = solve_box_qps(hxy, lxy, ok, qxy, w.qpv, w.qpm, w.qpi)
+            sx, sy = solve_box_qps(hxy, lxy, qxy, w.qpv, w.qpm, w.qpi)  # one factor for x and y (same Hessian)
             count_fallbacks(w, sz, sx, sy)
             a_phi, a_theta, a_psi = attitude_loop(w, qxy[0, V_X, 0] + uxr, qxy[1, V_X, 0] + uyr, t)
             apply_inputs(w, u1, a_phi, a_theta, a_psi)

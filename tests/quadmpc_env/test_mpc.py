@@ -108,18 +108,22 @@ def test_box_qp_agrees_with_osqp_on_thousands_of_random_problems(
     assert n_active > 1000  # the test exercised active bounds, not only interior solutions
 
 
-def test_the_pair_solver_is_two_single_solves_bit_for_bit(rng: np.random.Generator) -> None:
-    """solve_box_qps (one pass for both unconstrained minimizers, the first active-set iteration inline for the
-    usual faces) gives exactly what solve_box_qp_factored gives each QP, on MPC-like pairs whose bounds are hit, and
-    on each QP of the pair alone (the altitude QP's call)."""
+def test_the_pair_solver_is_a_factorization_and_two_single_solves_bit_for_bit(rng: np.random.Generator) -> None:
+    """solve_box_qps (the factorization with both unconstrained minimizers' forward solves folded in, the first
+    active-set iteration inline for the usual faces) gives exactly the factor ``cholesky`` gives and what
+    solve_box_qp_factored gives each QP with it, on MPC-like pairs whose bounds are hit, and on each QP of the pair
+    alone (the altitude QP's call); a Hessian that is not positive definite gets -1 and the box point nearest 0."""
     f_, lb_, ub_, x_ = (QP_ROWS.index(r) for r in ("f", "lb", "ub", "solution"))
     faces = 0
     for trial in range(3000):
         n = int(rng.integers(1, 11))
         M = rng.normal(size=(n, n)) * 10 ** rng.uniform(-2, 2)
         H = 2 * (M @ M.T + 10 ** rng.uniform(-3, 1) * np.eye(n))
+        if trial % 100 == 99:  # indefinite: one negative eigenvalue
+            H -= 2.0 * np.linalg.eigvalsh(H).min() * np.eye(n) + np.diag(np.r_[np.zeros(n - 1), 1.0])
         L = np.zeros((n, n))
         ok = bool(cholesky(H, n, L))
+        assert ok == (trial % 100 != 99)
         umax = 10 ** rng.uniform(-2, 0)
         q = np.zeros((2, len(QP_ROWS), n))
         for j in range(2):  # one box for all moves, shifted by a reference input (as planar_problem sets them)
@@ -128,12 +132,15 @@ def test_the_pair_solver_is_two_single_solves_bit_for_bit(rng: np.random.Generat
             q[j, f_] = rng.normal(size=n) * 10 ** rng.uniform(-1, 2)
         work, mwork, iwork = np.zeros((3, n)), np.zeros((2, n, n)), np.zeros(2 * n, dtype=np.int64)
         single = q.copy()
-        s1, s2 = solve_box_qps(H, L, ok, q, work, mwork, iwork)
+        Lq = np.zeros((n, n))
+        s1, s2 = solve_box_qps(H, Lq, q, work, mwork, iwork)
+        if ok:
+            assert np.array_equal(np.tril(Lq).view(np.int64), np.tril(L).view(np.int64)), trial
         for j, sj in enumerate((s1, s2)):
             x = np.zeros(n)
             ref = solve_box_qp_factored(H, L, ok, q[j, f_], q[j, lb_], q[j, ub_], x, work, mwork, iwork)
             assert sj == ref and np.array_equal(q[j, x_].view(np.int64), x.view(np.int64)), trial
-            alone = solve_box_qps(H, L, ok, single[j : j + 1], work, mwork, iwork)
+            alone = solve_box_qps(H, np.zeros((n, n)), single[j : j + 1], work, mwork, iwork)
             assert alone == (ref, ref) and np.array_equal(single[j, x_].view(np.int64), x.view(np.int64)), trial
             faces += sj == 2 and int(((x == q[j, lb_]) | (x == q[j, ub_])).sum()) == n - 1
     assert faces > 200  # the inline first iteration ended the method on one free variable (348 of 6000 here)
