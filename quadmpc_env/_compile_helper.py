@@ -73,7 +73,6 @@ def jobs(flight_args: tuple[Any, ...]) -> list[tuple[str, Any, tuple[Any, ...]]]
     return [
         ("pid_coefficients", pid.pid_coefficients, (f8, f8, f8, f8, f8, a1)),
         ("prediction_matrices", mpc.prediction_matrices, (i8, i8, f8, f8, f8, f8, f8, a2, a2, a2)),
-        ("cholesky", boxqp.cholesky, (a2, i8, a2)),
         ("active_set", boxqp.active_set, (a2, a1, a1, a1, a1, a2, a3, ia1)),
         ("pid_step", pid.pid_step, (a1, a1, f8)),
         ("state_derivative", model.state_derivative, (a1, trig, a1, f8, a1, a1)),

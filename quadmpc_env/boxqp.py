@@ -94,15 +94,24 @@ def cholesky_solve(L: FloatArray, b: FloatArray, sign: float, n: int, y: FloatAr
 
 @inline_kernel
 def factor_and_forward(
-    A: FloatArray, n: int, L: FloatArray, f1: FloatArray, f2: FloatArray, pair: bool, y1: FloatArray, y2: FloatArray
+    A: FloatArray,
+    n: int,
+    L: FloatArray,
+    b1: FloatArray,
+    b2: FloatArray,
+    sign: float,
+    pair: bool,
+    y1: FloatArray,
+    y2: FloatArray,
 ) -> bool:
-    """:func:`cholesky` of ``A[:n, :n]`` into ``L``, with the forward halves of the unconstrained minimizers' solves
-    (``L z = -f``, into ``y1``, and with ``pair`` into ``y2`` too) folded in; False if ``A`` is not positive definite.
+    """:func:`cholesky` of ``A[:n, :n]`` into ``L``, with the forward halves of the solves ``L L' y = sign * b`` (``L z
+    = sign * b1`` into ``y1``, and with ``pair`` ``L z = sign * b2`` into ``y2`` too) folded in; False if ``A`` is not
+    positive definite. ``sign`` is 1.0 or -1.0, both exact (-1.0 with ``b = f``: the unconstrained minimizers).
 
     Row j of the forward substitution needs rows <= j of ``L`` only, so it is solved as soon as column j is known:
     it runs while the factorization waits on its next square root and divisions instead of after it (the solves are
     chains of divisions, as the factorization is). Each entry is computed by the same operations in the same order
-    as :func:`cholesky` and then the forward half of :func:`cholesky_solve` with ``sign = -1.0``: the same bits.
+    as :func:`cholesky` and then the forward half of :func:`cholesky_solve`: the same bits.
     """
     for j in range(n):
         s = A[j, j]
@@ -118,15 +127,15 @@ def factor_and_forward(
                 t -= L[i, k] * L[j, k]
             L[i, j] = t / ljj
         if pair:  # two independent chains in one pass: each hides the other's division latency
-            t1 = -f1[j]
-            t2 = -f2[j]
+            t1 = sign * b1[j]
+            t2 = sign * b2[j]
             for k in range(j):
                 t1 -= L[j, k] * y1[k]
                 t2 -= L[j, k] * y2[k]
             y1[j] = t1 / ljj
             y2[j] = t2 / ljj
         else:
-            t1 = -f1[j]
+            t1 = sign * b1[j]
             for k in range(j):
                 t1 -= L[j, k] * y1[k]
             y1[j] = t1 / ljj
@@ -219,7 +228,7 @@ def solve_box_qps(
     q2 = qs[m - 1]
     n = qs.shape[2]
     pair = m == 2
-    if not factor_and_forward(H, n, L, q1[_F], q2[_F], pair, q1[_Y0], q2[_Y0]):
+    if not factor_and_forward(H, n, L, q1[_F], q2[_F], -1.0, pair, q1[_Y0], q2[_Y0]):
         for j in range(m):
             _not_positive_definite(qs[j, _LB], qs[j, _UB], qs[j, _X])
         return -1, -1
@@ -379,7 +388,7 @@ def active_set(
     free = iwork[n : 2 * n]
     solves = 1
     for _ in range(10 * n + 10):
-        nf = 0 * n  # not the literal 0: numba would also compile cholesky for a constant nf
+        nf = 0 * n  # not the literal 0: numba would also compile the factorization for a constant nf
         for i in range(n):
             if state[i] == 0:
                 free[nf] = i
@@ -394,9 +403,9 @@ def active_set(
                 rhs[a] = t
                 for b in range(nf):
                     A[a, b] = H[i, free[b]]
-            if not cholesky(A, nf, Lf):
+            if not factor_and_forward(A, nf, Lf, rhs, rhs, 1.0, False, y, y):
                 return -1
-            cholesky_solve(Lf, rhs, 1.0, nf, y)
+            back_substitute(Lf, nf, False, y, y)
             solves += 1
             # largest step alpha in (0, 1] from x_F towards y that stays in the box
             alpha = 1.0
