@@ -8,7 +8,16 @@ import pytest
 import scipy.sparse as sp
 from scipy.optimize import lsq_linear
 
-from quadmpc_env.boxqp import QP_ROWS, box_qp, cholesky, solve_box_qp_factored, solve_box_qps
+from quadmpc_env.boxqp import (
+    QP_ROWS,
+    back_substitute,
+    box_qp,
+    cholesky,
+    cholesky_solve,
+    factor_and_forward,
+    solve_box_qp_factored,
+    solve_box_qps,
+)
 from quadmpc_env.mpc import attitude_references, prediction_matrices, qp_terms
 
 
@@ -144,6 +153,39 @@ def test_the_pair_solver_is_a_factorization_and_two_single_solves_bit_for_bit(rn
             assert alone == (ref, ref) and np.array_equal(single[j, x_].view(np.int64), x.view(np.int64)), trial
             faces += sj == 2 and int(((x == q[j, lb_]) | (x == q[j, ub_])).sum()) == n - 1
     assert faces > 200  # the inline first iteration ended the method on one free variable (348 of 6000 here)
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_the_fused_factorization_and_solves_are_cholesky_then_cholesky_solve_bit_for_bit(
+    sign: float, rng: np.random.Generator
+) -> None:
+    """factor_and_forward then back_substitute (what solve_box_qps and the active-set iterations run) against
+    cholesky then cholesky_solve, for one right-hand side and for two, on the leading block of a larger buffer (the
+    active-set iterations factor a free block of nf < n variables): the same factor and solutions to the last bit."""
+    for trial in range(500):
+        n = int(rng.integers(1, 11))
+        nb = n + int(rng.integers(0, 3))  # buffers larger than the block, as the active set's are
+        M = rng.normal(size=(n, n)) * 10 ** rng.uniform(-2, 2)
+        A = np.zeros((nb, nb))
+        A[:n, :n] = M @ M.T + 10 ** rng.uniform(-4, 1) * np.eye(n)
+        b1, b2 = rng.normal(size=(2, nb)) * 10 ** rng.uniform(-2, 2)
+        L = np.zeros((nb, nb))
+        assert cholesky(A, n, L)
+        want1, want2 = np.zeros(nb), np.zeros(nb)
+        cholesky_solve(L, b1, sign, n, want1)
+        cholesky_solve(L, b2, sign, n, want2)
+        for pair in (True, False):
+            Lf, y1, y2 = np.zeros((nb, nb)), np.zeros(nb), np.zeros(nb)
+            assert factor_and_forward(A, n, Lf, b1, b2, sign, pair, y1, y2)
+            back_substitute(Lf, n, pair, y1, y2)
+            assert np.array_equal(np.tril(Lf).view(np.int64), np.tril(L).view(np.int64)), trial
+            assert np.array_equal(y1.view(np.int64), want1.view(np.int64)), trial
+            if pair:
+                assert np.array_equal(y2.view(np.int64), want2.view(np.int64)), trial
+    bad = np.diag([1.0, -1.0, 1.0])
+    assert not factor_and_forward(
+        bad, 3, np.zeros((3, 3)), np.ones(3), np.ones(3), sign, True, np.zeros(3), np.zeros(3)
+    )
 
 
 def test_box_qp_degenerate_cases() -> None:
