@@ -15,9 +15,9 @@ no tolerance to tune (contrast OSQP, whose answer depends on ``eps_abs``/``eps_r
 the objective decrease and the method end in finitely many steps; a guard of ``10 n + 10`` iterations returns
 ``-1`` (the caller counts it as a fallback and uses the feasible iterate).
 
-The factorization is a step of its own (:func:`cholesky`) so that QPs with one Hessian share it: the x and y
-problems of the planar MPC call :func:`solve_box_qps` with one factor, and when the unconstrained
-minimizer lies inside the box (the usual case) a solve costs two triangular solves.
+QPs with one Hessian share its factorization: the x and y problems of the planar MPC are one
+:func:`solve_box_qps` call with one factor, and when the unconstrained minimizer lies inside the box (the usual
+case) a solve costs two triangular solves.
 
 The flight kernel calls one solver for all three QPs of a control period, :func:`solve_box_qps`: for the x and
 y problems of the planar MPC together (one Hessian, one factor), and for the altitude problem alone. It factors the
