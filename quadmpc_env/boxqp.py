@@ -59,20 +59,29 @@ MULT_TOL = 1e-12
 @kernel
 def cholesky(A: FloatArray, n: int, L: FloatArray) -> bool:
     """Factor ``A[:n, :n] = L L'`` into the lower triangle of ``L``. False if ``A`` is not positive definite."""
-    for j in range(n):
-        s = A[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if s <= 0.0:
+    for j in range(n):  # noqa: SIM110  (a kernel: no generators without numba's runtime)
+        if cholesky_column(A, n, L, j) == 0.0:
             return False
-        ljj = math.sqrt(s)
-        L[j, j] = ljj
-        for i in range(j + 1, n):
-            t = A[i, j]
-            for k in range(j):
-                t -= L[i, k] * L[j, k]
-            L[i, j] = t / ljj
     return True
+
+
+@inline_kernel
+def cholesky_column(A: FloatArray, n: int, L: FloatArray, j: int) -> float:
+    """Column j of :func:`cholesky`'s factor into ``L`` (columns < j already there); returns ``L[j, j]``, or 0.0,
+    with the column left unwritten, when ``A`` is not positive definite."""
+    s = A[j, j]
+    for k in range(j):
+        s -= L[j, k] * L[j, k]
+    if s <= 0.0:
+        return 0.0
+    ljj = math.sqrt(s)
+    L[j, j] = ljj
+    for i in range(j + 1, n):
+        t = A[i, j]
+        for k in range(j):
+            t -= L[i, k] * L[j, k]
+        L[i, j] = t / ljj
+    return ljj
 
 
 @inline_kernel
@@ -114,18 +123,9 @@ def factor_and_forward(
     as :func:`cholesky` and then the forward half of :func:`cholesky_solve`: the same bits.
     """
     for j in range(n):
-        s = A[j, j]
-        for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if s <= 0.0:
+        ljj = cholesky_column(A, n, L, j)
+        if ljj == 0.0:
             return False
-        ljj = math.sqrt(s)
-        L[j, j] = ljj
-        for i in range(j + 1, n):
-            t = A[i, j]
-            for k in range(j):
-                t -= L[i, k] * L[j, k]
-            L[i, j] = t / ljj
         if pair:  # two independent chains in one pass: each hides the other's division latency
             t1 = sign * b1[j]
             t2 = sign * b2[j]
@@ -495,6 +495,7 @@ __all__ = [
     "back_substitute",
     "box_qp",
     "cholesky",
+    "cholesky_column",
     "cholesky_solve",
     "clip_to_box",
     "face_step",

@@ -59,7 +59,7 @@ from quadmpc_env.mpc import (
     REF_P,
     REF_V,
     altitude_problem,
-    attitude_references_at,
+    attitude_references,
     planar_problem,
     prediction_matrices,
 )
@@ -322,7 +322,7 @@ def attitude_loop(
     reads the measured yaw's sine and cosine).
     """
     y = w.y
-    phi_r, theta_r = attitude_references_at(ux, uy, t[4], t[5])
+    phi_r, theta_r = attitude_references(ux, uy, t[4], t[5])
     w.att[PID_PHI] = phi_r
     w.att[PID_THETA] = theta_r
     w.att[PID_PSI] = 0.0

@@ -235,28 +235,6 @@ def euler_trig(s: FloatArray) -> tuple[float, float, float, float, float, float]
 @inline_kernel
 def airspeed_derivative(
     s: FloatArray,
-    u1: float,
-    u2: float,
-    u3: float,
-    u4: float,
-    omega_r: float,
-    wx: float,
-    wy: float,
-    wz: float,
-    mp: FloatArray,
-    out: FloatArray,
-) -> None:
-    """Eq. (6), corrected (module docstring), in air moving at ``(wx, wy, wz)`` [m/s], into ``out`` (12,).
-
-    The translational drag acts on the airspeed, the velocity relative to the air: ``-K_x (xd - w_x)`` and likewise
-    for y and z (in calm air, eq. (6) as printed: ``x - 0.0`` is ``x`` exactly, so calm air changes no bit).
-    """
-    airspeed_derivative_at(s, euler_trig(s), u1, u2, u3, u4, omega_r, wx, wy, wz, mp, out)
-
-
-@inline_kernel
-def airspeed_derivative_at(
-    s: FloatArray,
     t: tuple[float, float, float, float, float, float],
     u1: float,
     u2: float,
@@ -269,7 +247,12 @@ def airspeed_derivative_at(
     mp: FloatArray,
     out: FloatArray,
 ) -> None:
-    """:func:`airspeed_derivative` with the Euler angles' sines and cosines given: ``t = euler_trig(s)``."""
+    """Eq. (6), corrected (module docstring), in air moving at ``(wx, wy, wz)`` [m/s], into ``out`` (12,);
+    ``t = euler_trig(s)``.
+
+    The translational drag acts on the airspeed, the velocity relative to the air: ``-K_x (xd - w_x)`` and likewise
+    for y and z (in calm air, eq. (6) as printed: ``x - 0.0`` is ``x`` exactly, so calm air changes no bit).
+    """
     sphi, cphi, sth, cth, spsi, cpsi = t
     m = mp[M_M]
     ix = mp[M_IX]
@@ -303,7 +286,7 @@ def state_derivative(
     out: FloatArray,
 ) -> None:
     """Eq. (6), corrected (module docstring), in calm air, written into ``out`` (12,); ``t = euler_trig(s)``."""
-    airspeed_derivative_at(s, t, U[0], U[1], U[2], U[3], omega_r, 0.0, 0.0, 0.0, mp, out)
+    airspeed_derivative(s, t, U[0], U[1], U[2], U[3], omega_r, 0.0, 0.0, 0.0, mp, out)
 
 
 @kernel
@@ -381,7 +364,6 @@ __all__ = [
     "X_ROTOR",
     "QuadrotorModel",
     "airspeed_derivative",
-    "airspeed_derivative_at",
     "euler_trig",
     "residual_rotor_speed",
     "rk4_calm",

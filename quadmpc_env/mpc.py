@@ -195,14 +195,9 @@ def planar_problem(
 
 
 @inline_kernel
-def attitude_references(ux: float, uy: float, psi: float) -> tuple[float, float]:
-    """Eq. (22) solved for ``(phi_ref, theta_ref)`` given the measured yaw (arguments clipped to [-1, 1])."""
-    return attitude_references_at(ux, uy, math.sin(psi), math.cos(psi))
-
-
-@inline_kernel
-def attitude_references_at(ux: float, uy: float, sp: float, cp: float) -> tuple[float, float]:
-    """:func:`attitude_references` with the measured yaw's sine ``sp`` and cosine ``cp`` given."""
+def attitude_references(ux: float, uy: float, sp: float, cp: float) -> tuple[float, float]:
+    """Eq. (22) solved for ``(phi_ref, theta_ref)`` given the measured yaw's sine ``sp`` and cosine ``cp``
+    (``model.euler_trig``, computed once per period; arguments clipped to [-1, 1])."""
     a = ux * sp - uy * cp
     a = clip(a, -1.0, 1.0)
     phi_ref = math.asin(a)
@@ -220,7 +215,6 @@ __all__ = [
     "REF_V",
     "altitude_problem",
     "attitude_references",
-    "attitude_references_at",
     "linear_term",
     "planar_problem",
     "prediction_matrices",

@@ -58,6 +58,7 @@ from quadmpc_env.model import (
     STATE_NAMES,
     QuadrotorModel,
     airspeed_derivative,
+    euler_trig,
     rotor_inputs,
     rotor_speed_tuple,
 )  # fmt: skip
@@ -289,16 +290,16 @@ def scenario_plant_step(
             x[15] = n4
         # classic RK4, its four stages written out as model.rk4_calm's (in a loop, one copy of eq. (6), the
         # compile was 1.2 s shorter and the realistic flight 2-7 % slower, and varied more from process to process)
-        airspeed_derivative(x, u1, u2, u3, u4, omega_r, wx, wy, wz, mp, k1)
+        airspeed_derivative(x, euler_trig(x), u1, u2, u3, u4, omega_r, wx, wy, wz, mp, k1)
         for i in range(12):
             tmp[i] = x[i] + 0.5 * h * k1[i]
-        airspeed_derivative(tmp, u1, u2, u3, u4, omega_r, wx, wy, wz, mp, k2)
+        airspeed_derivative(tmp, euler_trig(tmp), u1, u2, u3, u4, omega_r, wx, wy, wz, mp, k2)
         for i in range(12):
             tmp[i] = x[i] + 0.5 * h * k2[i]
-        airspeed_derivative(tmp, u1, u2, u3, u4, omega_r, wx, wy, wz, mp, k3)
+        airspeed_derivative(tmp, euler_trig(tmp), u1, u2, u3, u4, omega_r, wx, wy, wz, mp, k3)
         for i in range(12):
             tmp[i] = x[i] + h * k3[i]
-        airspeed_derivative(tmp, u1, u2, u3, u4, omega_r, wx, wy, wz, mp, k4)
+        airspeed_derivative(tmp, euler_trig(tmp), u1, u2, u3, u4, omega_r, wx, wy, wz, mp, k4)
         for i in range(12):
             x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
     if rotors:  # what the rotors give at the end of the period

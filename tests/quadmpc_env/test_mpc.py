@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import osqp
 import pytest
@@ -202,5 +204,5 @@ def test_attitude_references_invert_eq22(rng: np.random.Generator) -> None:
         phi, theta, psi = rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), rng.uniform(-0.5, 0.5)
         ux = np.cos(phi) * np.sin(theta) * np.cos(psi) + np.sin(phi) * np.sin(psi)
         uy = np.cos(phi) * np.sin(theta) * np.sin(psi) - np.sin(phi) * np.cos(psi)
-        pr, tr = attitude_references(ux, uy, psi)
+        pr, tr = attitude_references(ux, uy, math.sin(psi), math.cos(psi))
         assert pr == pytest.approx(phi, abs=1e-12) and tr == pytest.approx(theta, abs=1e-12)
