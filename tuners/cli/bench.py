@@ -7,7 +7,8 @@ One run measures (``quadmpc_env.bench`` for the engine parts):
 * start-up of fresh processes: the first flight with an empty cache beside the reference's cold compile, the
   other entry points after it (fly_batch, env.step, a vector-env step: none may compile again), and the first
   flight with a filled cache, imports included;
-* the tuning loop: ``quadmpc tune``'s flights per second beside ``fly_batch`` flying the very same batches;
+* the tuning loop: ``quadmpc tune``'s flights per second beside ``fly_batch`` flying the very same batches, and
+  where the rest goes (ask, tell, the per-flight log, checkpoints), at the paper's flight length and on 2 s flights;
 * with ``--protocol-runs K``: K complete runs of every method of ``quadmpc reproduce`` at the paper's budget on
   all cores, projected to the 20-run protocol, their best fitness compared with the committed reproduction;
 * the OSQP reference path, batches on one and on all threads, a per-component profile and scaling tables;
@@ -75,7 +76,9 @@ def tune_overhead(
     The run is deterministic (same tuner, seed and flights), so its batches are recorded once and replayed
     through ``fly_batch`` (the engine alone); ``quadmpc tune`` (in this process, quiet, no plot, the default
     checkpoint cadence) then flies exactly those batches plus everything around them: ask, tell, bookkeeping,
-    checkpoints, the result file.
+    checkpoints, the result file. One more run is timed from inside (:func:`_timed_parts`): ask and tell per
+    batch, the per-flight log, its Parquet copy, the checkpoint writes and the result file, so the report says
+    where the time beyond the flights goes.
     """
     from quadmpc_env import FlightConfig, fly_batch
     from tuners.cli import main
@@ -113,6 +116,9 @@ def tune_overhead(
                     raise RuntimeError("quadmpc tune failed inside the benchmark")
                 times.append(time.perf_counter() - t)
     flights = sum(len(X) for X in batches)
+    with tempfile.TemporaryDirectory() as d:
+        parts = _timed_parts(lambda: main([*argv, "--out", str(Path(d) / "run.json")]))
+    n = len(batches)
     return {
         "tuner": tuner,
         "trajectory": trajectory,
@@ -127,7 +133,82 @@ def tune_overhead(
         # log's (~80 values per flight as exact text, then the Parquet copy)
         "overhead_without_flight_log": min(t_nolog) / min(t_engine) - 1.0,
         "flight_log_us_per_flight": (min(t_tune) - min(t_nolog)) / flights * 1e6,
+        # one more quadmpc tune run, timed inside: where its time beyond the flights went
+        "parts": {
+            "run_s": parts["run"],
+            "flights_s": parts["evaluate"],
+            "ask_us_per_batch": parts["ask"] / n * 1e6,
+            "tell_us_per_batch": parts["tell"] / n * 1e6,
+            "flight_log_us_per_flight": parts["log"] / flights * 1e6,
+            "parquet_copy_s": parts["parquet"],
+            "checkpoint_writes": int(parts["checkpoint_writes"]),
+            "checkpoint_s": parts["checkpoint"],
+            "result_file_s": parts["result"],
+            "rest_us_per_batch": (parts["run"] - sum(parts[k] for k in _PARTS[1:])) / n * 1e6,
+            "checkpoint_share": parts["checkpoint"] / parts["run"],
+        },
     }
+
+
+#: The parts :func:`_timed_parts` times: the whole run, then the parts inside it.
+_PARTS: tuple[str, ...] = ("run", "evaluate", "ask", "tell", "log", "parquet", "checkpoint", "result")
+
+
+def _timed_parts(run: Any) -> dict[str, float]:
+    """``run()`` (one ``quadmpc tune`` in this process) with the parts of its loop timed from inside: the flights
+    (``FlightObjective.evaluate``), the tuner's ``ask`` and ``tell``, the per-flight log (appending and writing its
+    blocks), its Parquet copy, the checkpoint writes and the result file. Every timer is a wrapper put on the class
+    or module for this run only (a few perf_counter calls per batch) and taken off after it."""
+    import tuners.base as base
+    import tuners.cli.tune as cli_tune
+    import tuners.run as run_mod
+    from tuners._io import EvaluationLog
+    from tuners.objective import FlightObjective
+
+    acc = dict.fromkeys(_PARTS, 0.0)
+    acc["checkpoint_writes"] = acc["_in"] = 0.0
+    where: dict[str, list[tuple[Any, str]]] = {
+        "evaluate": [(FlightObjective, "evaluate")],
+        "ask": [(base.Tuner, "ask")],
+        "tell": [(base.Tuner, "tell")],
+        "log": [(EvaluationLog, "append"), (EvaluationLog, "flush")],
+        "parquet": [(EvaluationLog, "finish")],  # closes the file first (nothing waits by then: flushed at the end)
+        "checkpoint": [(run_mod, "_write_checkpoint")],
+        "result": [(cli_tune, "write_json_atomic")],
+    }
+    saved = []
+
+    def timer(f: Any, key: str) -> Any:
+        def timed(*a: Any, **k: Any) -> Any:
+            if acc["_in"]:  # inside another timed part (append's or finish's flush): that part's time
+                return f(*a, **k)
+            acc["_in"] = 1.0
+            t = time.perf_counter()
+            try:
+                return f(*a, **k)
+            finally:
+                acc[key] += time.perf_counter() - t
+                acc["_in"] = 0.0
+                if key == "checkpoint":
+                    acc["checkpoint_writes"] += 1.0
+
+        return timed
+
+    for key, places in where.items():
+        for owner, name in places:
+            f = owner.__dict__[name]
+            saved.append((owner, name, f))
+            setattr(owner, name, timer(f, key))
+    try:
+        t = time.perf_counter()
+        if run() != 0:
+            raise RuntimeError("quadmpc tune failed inside the benchmark")
+        acc["run"] = time.perf_counter() - t
+    finally:
+        for owner, name, f in saved:
+            setattr(owner, name, f)
+    acc.pop("_in", None)
+    return acc
 
 
 # ------------------------------------------------------------------------------------ protocol projection
@@ -235,7 +316,14 @@ def targets(r: dict[str, Any]) -> dict[str, bool | None]:
     )
     t["no_second_compile_after_first_flight"] = all(v < 0.5 for k, v in s["cold"].items() if k.startswith("then_"))
     t["cached_first_flight_with_imports_le_1s"] = s["cached"]["import_and_first_flight_s"] <= 1.0
-    t["tune_within_10pct_of_fly_batch"] = all(x["overhead"] <= 0.10 for x in r["tune"])
+    # goal 3: the paper's flights within 10 %; on short flights the checkpoints must not dominate (the short run's
+    # overhead itself is reported, not checked: format_report says where it goes)
+    full = [x for x in r["tune"] if x["duration_s"] is None]
+    t["tune_within_10pct_of_fly_batch"] = None if not full else all(x["overhead"] <= 0.10 for x in full)
+    short = [x["parts"] for x in r["tune"] if x["duration_s"] is not None and "parts" in x]
+    t["checkpoints_le_5pct_of_short_flight_runs"] = (
+        None if not short else all(q["checkpoint_share"] <= 0.05 for q in short)
+    )
     p = r.get("protocol")
     t["protocol_20_runs_le_90min"] = None if p is None else p["projected_20_runs_min"] <= 90.0
     t["speedup_vs_osqp_ge_100"] = r["engines"]["speedup_numba_vs_osqp"] >= 100
@@ -302,6 +390,16 @@ def format_report(r: dict[str, Any], check: bool = False) -> str:
             lines.append(
                 f"    without the per-flight log (--no-flight-log) {100 * x['overhead_without_flight_log']:+.1f} %; "
                 f"the log costs {x['flight_log_us_per_flight']:.0f} us per flight"
+            )
+        q = x.get("parts")
+        if q is not None:
+            lines.append(
+                f"    one more run timed inside ({1e3 * q['run_s']:.0f} ms, flights {1e3 * q['flights_s']:.0f} ms): "
+                f"per batch ask {q['ask_us_per_batch']:.0f} us, tell {q['tell_us_per_batch']:.0f} us, the rest of "
+                f"the command {q['rest_us_per_batch']:.0f} us; the log {q['flight_log_us_per_flight']:.1f} us per "
+                f"flight and its Parquet copy {1e3 * q['parquet_copy_s']:.1f} ms; {q['checkpoint_writes']} checkpoint "
+                f"writes {1e3 * q['checkpoint_s']:.1f} ms ({100 * q['checkpoint_share']:.1f} % of the run); the "
+                f"result file {1e3 * q['result_file_s']:.1f} ms"
             )
     p = r.get("protocol")
     if p is not None:

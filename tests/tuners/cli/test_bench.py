@@ -40,6 +40,11 @@ def test_bench_quick_reports_every_figure(tmp_path: Path, capsys: pytest.Capture
     t = r["tune"][0]
     assert t["flights"] == 300 and t["tune_flights_per_s"] > 0 and t["fly_batch_flights_per_s"] > 0
     assert t["overhead_without_flight_log"] > -1.0 and "without the per-flight log (--no-flight-log)" in text
+    parts = t["parts"]  # one more run timed inside: its parts lie within it, and the run ends with a checkpoint
+    assert 0 < parts["flights_s"] < parts["run_s"] and parts["ask_us_per_batch"] > 0 and parts["tell_us_per_batch"] > 0
+    assert parts["checkpoint_writes"] >= 1 and parts["checkpoint_s"] > 0 and parts["flight_log_us_per_flight"] > 0
+    assert parts["checkpoint_share"] == pytest.approx(parts["checkpoint_s"] / parts["run_s"])
+    assert "one more run timed inside" in text and "checkpoint writes" in text
     if find_reference() is not None:  # the yardstick lives outside the project (shared/perfref)
         x = r["reference"][0]
         assert (
@@ -81,3 +86,32 @@ def test_the_protocol_projection_compares_with_the_committed_reproduction() -> N
     assert len(committed) == 120
     assert all(v > 0 for v in committed.values())
     assert {k[0] for k in committed} == {"coop-pso", "ga", "pso"}
+
+
+def test_the_tuning_targets_check_the_paper_flights_and_the_checkpoints_of_short_ones() -> None:
+    # goal 3: tune within 10 % of fly_batch at the paper's flight length; on short flights the checkpoints must not
+    # dominate (their overhead is reported, not checked)
+    def entry(duration: float | None, overhead: float, share: float) -> dict[str, object]:
+        return {"duration_s": duration, "overhead": overhead, "parts": {"checkpoint_share": share}}
+
+    def check(*tune: dict[str, object]) -> tuple[bool | None, bool | None]:
+        t = targets({"startup": {"cold": {}, "cached": {"import_and_first_flight_s": 0.5}}, "tune": list(tune),
+                     "engines": {"speedup_numba_vs_osqp": 300.0}})  # fmt: skip
+        return t["tune_within_10pct_of_fly_batch"], t["checkpoints_le_5pct_of_short_flight_runs"]
+
+    assert check(entry(None, 0.03, 0.001), entry(2.0, 0.4, 0.01)) == (True, True)
+    assert check(entry(None, 0.12, 0.001), entry(2.0, 0.05, 0.01)) == (False, True)
+    assert check(entry(None, 0.03, 0.001), entry(2.0, 0.05, 0.2)) == (True, False)  # a checkpoint every batch
+    assert check(entry(None, 0.03, 0.001)) == (True, None)  # --quick: no short flights measured
+
+
+def test_the_inside_timers_are_taken_off_after_the_run() -> None:
+    import tuners.base as base
+    import tuners.run as run_mod
+
+    before = (base.Tuner.ask, base.Tuner.tell, run_mod._write_checkpoint)
+    with pytest.raises(RuntimeError, match="failed inside the benchmark"):
+        cli_bench._timed_parts(lambda: 2)  # a failing run: the timers come off all the same
+    parts = cli_bench._timed_parts(lambda: 0)
+    assert (base.Tuner.ask, base.Tuner.tell, run_mod._write_checkpoint) == before
+    assert parts["checkpoint_writes"] == 0 and parts["run"] >= 0
