@@ -289,9 +289,9 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
             eb.reference_ratios(ref, nc, 5 if args.quick else 9) for nc in RATIO_NCS[: 1 if args.quick else 3]
         ]
     res["startup"] = eb.startup(ref, reps=1 if args.quick else 2)
-    res["tune"] = [tune_overhead(budget=300 if args.quick else 2050)]
-    if not args.quick:
-        res["tune"].append(tune_overhead(duration=2.0, budget=2050))
+    res["tune"] = [tune_overhead(budget=300 if args.quick else 2050, reps=2 if args.quick else 3)]
+    if not args.quick:  # a run of 2,050 flights of 2 s takes 0.3 s: more repeats for the best of them
+        res["tune"].append(tune_overhead(duration=2.0, budget=2050, reps=6))
     if args.protocol_runs > 0:
         res["protocol"] = protocol_projection(args.protocol_runs)
     res["engines"] = eb.engines(quick=args.quick, osqp_flights=args.osqp_flights)
