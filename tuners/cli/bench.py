@@ -166,7 +166,8 @@ def _timed_parts(run: Any) -> dict[str, float]:
     from tuners.objective import FlightObjective
 
     acc = dict.fromkeys(_PARTS, 0.0)
-    acc["checkpoint_writes"] = acc["_in"] = 0.0
+    writes = 0
+    timing = False  # a timed part is running: a part called inside it (append's or finish's flush) is its time
     where: dict[str, list[tuple[Any, str]]] = {
         "evaluate": [(FlightObjective, "evaluate")],
         "ask": [(base.Tuner, "ask")],
@@ -180,17 +181,17 @@ def _timed_parts(run: Any) -> dict[str, float]:
 
     def timer(f: Any, key: str) -> Any:
         def timed(*a: Any, **k: Any) -> Any:
-            if acc["_in"]:  # inside another timed part (append's or finish's flush): that part's time
+            nonlocal timing, writes
+            if timing:
                 return f(*a, **k)
-            acc["_in"] = 1.0
+            timing = True
             t = time.perf_counter()
             try:
                 return f(*a, **k)
             finally:
                 acc[key] += time.perf_counter() - t
-                acc["_in"] = 0.0
-                if key == "checkpoint":
-                    acc["checkpoint_writes"] += 1.0
+                timing = False
+                writes += key == "checkpoint"
 
         return timed
 
@@ -207,8 +208,7 @@ def _timed_parts(run: Any) -> dict[str, float]:
     finally:
         for owner, name, f in saved:
             setattr(owner, name, f)
-    acc.pop("_in", None)
-    return acc
+    return {**acc, "checkpoint_writes": float(writes)}
 
 
 # ------------------------------------------------------------------------------------ protocol projection
