@@ -144,28 +144,24 @@ def tune_overhead(
             "checkpoint_writes": int(parts["checkpoint_writes"]),
             "checkpoint_s": parts["checkpoint"],
             "result_file_s": parts["result"],
-            "rest_us_per_batch": (parts["run"] - sum(parts[k] for k in _PARTS[1:])) / n * 1e6,
+            "rest_us_per_batch": parts["rest"] / n * 1e6,
             "checkpoint_share": parts["checkpoint"] / parts["run"],
         },
     }
-
-
-#: The parts :func:`_timed_parts` times: the whole run, then the parts inside it.
-_PARTS: tuple[str, ...] = ("run", "evaluate", "ask", "tell", "log", "parquet", "checkpoint", "result")
 
 
 def _timed_parts(run: Any) -> dict[str, float]:
     """``run()`` (one ``quadmpc tune`` in this process) with the parts of its loop timed from inside: the flights
     (``FlightObjective.evaluate``), the tuner's ``ask`` and ``tell``, the per-flight log (appending and writing its
     blocks), its Parquet copy, the checkpoint writes and the result file. Every timer is a wrapper put on the class
-    or module for this run only (a few perf_counter calls per batch) and taken off after it."""
+    or module for this run only (a few perf_counter calls per batch) and taken off after it. Returns each part's
+    seconds, the whole ``run``'s, the ``rest`` of it and the number of ``checkpoint_writes``."""
     import tuners.base as base
     import tuners.cli.tune as cli_tune
     import tuners.run as run_mod
     from tuners._io import EvaluationLog
     from tuners.objective import FlightObjective
 
-    acc = dict.fromkeys(_PARTS, 0.0)
     writes = 0
     timing = False  # a timed part is running: a part called inside it (append's or finish's flush) is its time
     where: dict[str, list[tuple[Any, str]]] = {
@@ -177,6 +173,7 @@ def _timed_parts(run: Any) -> dict[str, float]:
         "checkpoint": [(run_mod, "_write_checkpoint")],
         "result": [(cli_tune, "write_json_atomic")],
     }
+    acc = dict.fromkeys(where, 0.0)
     saved = []
 
     def timer(f: Any, key: str) -> Any:
@@ -204,11 +201,11 @@ def _timed_parts(run: Any) -> dict[str, float]:
         t = time.perf_counter()
         if run() != 0:
             raise RuntimeError("quadmpc tune failed inside the benchmark")
-        acc["run"] = time.perf_counter() - t
+        whole = time.perf_counter() - t
     finally:
         for owner, name, f in saved:
             setattr(owner, name, f)
-    return {**acc, "checkpoint_writes": float(writes)}
+    return {**acc, "run": whole, "rest": whole - sum(acc.values()), "checkpoint_writes": float(writes)}
 
 
 # ------------------------------------------------------------------------------------ protocol projection
@@ -320,7 +317,7 @@ def targets(r: dict[str, Any]) -> dict[str, bool | None]:
     # overhead itself is reported, not checked: format_report says where it goes)
     full = [x for x in r["tune"] if x["duration_s"] is None]
     t["tune_within_10pct_of_fly_batch"] = None if not full else all(x["overhead"] <= 0.10 for x in full)
-    short = [x["parts"] for x in r["tune"] if x["duration_s"] is not None and "parts" in x]
+    short = [x["parts"] for x in r["tune"] if x["duration_s"] is not None]
     t["checkpoints_le_5pct_of_short_flight_runs"] = (
         None if not short else all(q["checkpoint_share"] <= 0.05 for q in short)
     )
