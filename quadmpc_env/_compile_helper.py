@@ -3,26 +3,27 @@
 A cold start (the first flight with an empty cache) is one process compiling the flight kernel: its front end,
 then, while numba types it, every kernel it calls, one after the other, then its own lowering and LLVM's work on
 the whole module. Only the callees can be compiled elsewhere, and a machine with a second core leaves it idle.
-So, when the first call of a flight kernel has to compile (numba's ``numba:compile`` event for it, fired only
-after a cache miss), :func:`helping` starts one Python process that compiles the kernels of :func:`jobs` into
-the same disk cache, in the order the flight kernel needs them, and says on its standard output when each is
-written: the PID and prediction-matrix set-up, the box-QP solver's active-set loop with the factorization it
-calls, the attitude PID step, the plant's state derivative and the end of a flight (which takes the flight's work
-bundle, whose numba type the compile event gives). Meanwhile this process goes on with the front end and the
-callees it meets first; when its typing reaches a kernel of :func:`jobs`, it waits for the helper's word and
-then loads the kernel from the cache instead of compiling it (numba looks in its cache before compiling any new
-signature). On the 2-core machine of ``quadmpc bench`` this took the cold first flight from about 7.2 s to 5.8 s
-with imports; the kernels the helper cannot take (the flight loop's own lowering and LLVM's optimization of the
-whole module, about 2.5 s, and the solver's own body) stay in this process.
+So, when the first call of a flight kernel is going to compile (its cache has no index file yet, or numba's
+``numba:compile`` event for it fires after a cache miss), :func:`helping` starts one Python process that compiles
+the kernels of :func:`jobs` into the same disk cache, in the order the flight kernel needs them, and says on its
+standard output when each is written: the box-QP solver's active-set loop, the attitude PID step, the end of a
+flight (which takes the flight's work bundle, whose numba type the call gives), the plant's state derivative and
+the end of a control period (``closed_loop.end_period``: the plant step, the measurement and the recording, a kernel
+of its own for this). Meanwhile this process goes on with the front end and the callees it meets first; when its
+typing reaches a kernel of :func:`jobs`, it waits for the helper's word and then loads the kernel from the cache
+instead of compiling it (numba looks in its cache before compiling any new signature). On the 2-core machine of
+``quadmpc bench`` (2026-12-25) this took the cold first flight, imports included, from about 10.5 s alone to about
+7.2 s; what the helper cannot take (the solver's own body, the per-flight set-up, the flight loop's own typing,
+lowering and LLVM's optimization of the whole module, about 5 s) stays in this process.
 
 Nothing depends on the helper: if it cannot start, fails or is late (:data:`WAIT_LIMIT_S` after its start, once
 for all its kernels), or if a kernel's signature here no longer matches the one the flight kernel asks for, this
 process compiles the kernel itself, as it would without a helper; a cached kernel is the same machine code
 whichever process wrote it. When the first flight's compile ends, a helper still running is stopped. The
 signatures are written out (:func:`jobs`); a test compiles the flight kernel cold with the helper and checks that
-this process compiled none of them and flies the same flights. (The realism kernel calls all of them but the
-ideal plant's state derivative; a process whose first flight is a realistic one has the helper compile that one
-for its later ideal flights.)
+this process compiled none of them and flies the same flights. (The realism kernel's compile has the helper
+compile the PID and prediction-matrix set-up first, and the two kernels only the ideal flight's calls last, for the
+process's later ideal flights.)
 
 The helper is used only for a process's first compile, with more than one core this process may run on, in a
 process that is not itself a worker of this project's executors (``multiprocessing`` pools and Ray tasks switch
@@ -50,7 +51,7 @@ from typing import Any
 #: Environment switch: ``0`` compiles in the flight's own process only.
 ENV = "QUADMPC_COMPILE_HELPER"
 #: Seconds, from the helper's start, after which this process stops waiting for it and compiles what it still needs
-#: itself (the helper is then stopped). Its work takes about 2 s on the 2-core machine of ``quadmpc bench``.
+#: itself (the helper is then stopped). Its work takes about 4 s on the 2-core machine of ``quadmpc bench``.
 WAIT_LIMIT_S = 60.0
 
 _started = False
@@ -58,25 +59,38 @@ _start_lock = threading.Lock()
 _helper: _Helper | None = None
 
 
-def jobs(flight_args: tuple[Any, ...]) -> list[tuple[str, Any, tuple[Any, ...]]]:
-    """``(name, kernel, numba argument types)`` of each kernel the helper compiles, in the order the flight kernel
-    types them (a name is the kernel's function name; the helper reports each by it). ``flight_args`` are the
-    numba types of the flight kernel's arguments ``(w, record, out)``, as its compile event gives them."""
+def jobs(flight_args: tuple[Any, ...], realistic: bool = False) -> list[tuple[str, Any, tuple[Any, ...]]]:
+    """``(name, kernel, numba argument types)`` of each kernel the helper compiles, in the order it compiles them
+    (a name is the kernel's function name; the helper reports each by it). ``flight_args`` are the numba types of
+    the flight kernel's arguments ``(w, record, out)``, as its compile event gives them (None in each place gives
+    the names, with None for the types that depend on them).
+
+    The order is the one the flight kernels need them in: the box-QP solver's active-set loop (the flight kernel's
+    process compiles the solver's own body meanwhile, which calls it), the attitude PID step and the end of a
+    flight, which the realism kernel needs too, then the plant's state derivative and the end of a control period
+    (``closed_loop.end_period``), which only the ideal flight's kernel calls. The PID and prediction-matrix set-up
+    come first for the ``realistic`` kernel's compile (whose longer front end gives the helper time to have them
+    when its typing needs them) and are left to the ideal kernel's own process (which needs them sooner)."""
     from numba.core import types
 
     from quadmpc_env import boxqp, closed_loop, model, mpc, pid
+    from quadmpc_env.work import FlightWork
 
     f8, i8 = types.float64, types.int64
     a1, a2, a3, ia1 = f8[::1], f8[:, ::1], f8[:, :, ::1], i8[::1]
     trig = types.UniTuple(f8, 6)  # type: ignore[no-untyped-call]  # model.euler_trig's
-    work, _, out = flight_args
-    return [
+    work, record, out = flight_args
+    ref_row = None if work is None else work.types[FlightWork._fields.index("ref")].copy(ndim=1)  # ref[k + 1]
+    set_up = [
         ("pid_coefficients", pid.pid_coefficients, (f8, f8, f8, f8, f8, a1)),
         ("prediction_matrices", mpc.prediction_matrices, (i8, i8, f8, f8, f8, f8, f8, a2, a2, a2)),
+    ]
+    return (set_up if realistic else []) + [
         ("active_set", boxqp.active_set, (a2, a1, a1, a1, a1, a2, a3, ia1)),
         ("pid_step", pid.pid_step, (a1, a1, f8)),
-        ("state_derivative", model.state_derivative, (a1, trig, a1, f8, a1, a1)),
         ("finalize", closed_loop.finalize, (work, i8, i8, out)),
+        ("state_derivative", model.state_derivative, (a1, trig, a1, f8, a1, a1)),
+        ("end_period", closed_loop.end_period, (work, i8, trig, ref_row, record, i8)),
     ]
 
 
@@ -180,9 +194,9 @@ def _holds(dispatcher: Any, sig: Any) -> bool:
         return False
 
 
-def _start(flight_args: tuple[Any, ...]) -> None:
-    """Start the helper for a flight kernel compiled for ``flight_args`` (once per process; never raises: without
-    a helper this process compiles everything, as it would anyway)."""
+def _start(flight_args: tuple[Any, ...], realistic: bool = False) -> None:
+    """Start the helper for a flight kernel (the ``realistic`` one or not) compiled for ``flight_args`` (once per
+    process; never raises: without a helper this process compiles everything, as it would anyway)."""
     global _started, _helper
     with _start_lock:
         if _started or not enabled():
@@ -192,8 +206,8 @@ def _start(flight_args: tuple[Any, ...]) -> None:
     try:
         import numba
 
-        todo = jobs(flight_args)
-        data = base64.b64encode(pickle.dumps(tuple(flight_args))).decode()
+        todo = jobs(flight_args, realistic)
+        data = base64.b64encode(pickle.dumps((tuple(flight_args), realistic))).decode()
         # the package this process imported (its path as imported: numba names cache directories by it), and the
         # cache directory numba took at import (os.environ may have changed since)
         root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -227,15 +241,34 @@ def _start(flight_args: tuple[Any, ...]) -> None:
         _helper = None
 
 
+def _no_cache_index(dispatcher: Any) -> bool:
+    """Whether ``dispatcher``'s disk cache has no index file: its first call compiles, whatever its arguments."""
+    path = getattr(getattr(getattr(dispatcher, "_cache", None), "_cache_file", None), "_index_path", None)
+    return isinstance(path, str) and not os.path.exists(path)
+
+
+def _is_realism_kernel(dispatcher: Any) -> bool:
+    from quadmpc_env import numba_engine
+
+    return dispatcher is getattr(numba_engine.fly_flight_realistic, "dispatcher", None)
+
+
 @contextmanager
-def helping(dispatcher: Any) -> Iterator[None]:
-    """While the body runs (a flight kernel's first call), a compile of ``dispatcher`` starts the helper."""
+def helping(dispatcher: Any, args: tuple[Any, ...] | None = None) -> Iterator[None]:
+    """While the body runs (a flight kernel's first call, with ``args``), a compile of ``dispatcher`` starts the
+    helper. When the kernel's cache has no index file, the call will compile: the helper starts at once, before
+    numba looks in the cache (its first look loads numba's typing and lowering registries, about 0.4 s)."""
     from numba.core import event
+
+    realistic = _is_realism_kernel(dispatcher)
+    if args is not None and not _started and _no_cache_index(dispatcher):
+        with contextlib.suppress(Exception):  # the compile event starts it instead
+            _start(tuple(dispatcher.typeof_pyval(a) for a in args), realistic)
 
     class Listener(event.Listener):  # type: ignore[misc]
         def on_start(self, ev: Any) -> None:
             if ev.data.get("dispatcher") is dispatcher:
-                _start(tuple(ev.data["args"]))
+                _start(tuple(ev.data["args"]), realistic)
 
         def on_end(self, ev: Any) -> None:
             pass
@@ -251,8 +284,8 @@ def helping(dispatcher: Any) -> Iterator[None]:
 def child() -> None:
     """The helper process: compile each job into the cache and say its name on stdout when done."""
     gc.disable()  # short-lived compiler objects only; the process ends right after (see _jit._collector_paused)
-    flight_args = pickle.loads(base64.b64decode(sys.argv[1]))
-    for name, kernel, sig in jobs(flight_args):
+    flight_args, realistic = pickle.loads(base64.b64decode(sys.argv[1]))
+    for name, kernel, sig in jobs(flight_args, realistic):
         kernel.dispatcher.compile(sig)
         print(name, flush=True)
 

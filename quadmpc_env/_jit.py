@@ -18,17 +18,20 @@ The price is a rule: a kernel never returns an array and never stores one (it re
 scalars, and writes into arrays it was given). Nothing in the package needs more.
 
 Compile time. A :func:`kernel` is compiled for compiled callers only (no Python entry point, no C entry point):
-those wrappers were a third of a cold start, and the ones of kernels taking the 22-array bundle were the
-largest. Calling a kernel from Python still works: the first such call compiles a twin with a Python entry
-point (not cached, so the cache never holds two builds of one function; only tests, ``QuadrotorModel``
-helpers and ``PID`` do this). An :func:`entry_kernel` is a kernel meant to be called from Python (the
-engine's flight kernel), compiled with its Python entry point and cached. An :func:`inline_kernel` (the small
-steps of a control period) is inlined into its compiled callers by numba itself, so it costs no compilation
-of its own. An :func:`announced_entry_kernel` (the flight kernels) says on stderr, once per process, when its
-first call has to compile instead of loading from the cache; while that first call runs, Python's cyclic garbage
-collector is paused (its passes over the compiler's short-lived objects were about 15 % of a cold compile). With
-``helped=True`` (the compiled engine's flight kernels) that compile hands some of the kernels it calls to a second
-process on the machine's other core (:mod:`quadmpc_env._compile_helper`).
+those wrappers were a third of a cold start, and the ones of kernels taking the 22-array bundle were the largest.
+Calling a kernel from Python still works: the first such call compiles a twin with a Python entry point (not cached,
+so the cache never holds two builds of one function; only tests, ``QuadrotorModel`` helpers and ``PID`` do this). An
+:func:`entry_kernel` is a kernel meant to be called from Python (the engine's flight kernel), compiled with its
+Python entry point and cached. An :func:`inline_kernel` (the small steps of a control period) is inlined into its
+compiled callers by numba itself, so it costs no compilation of its own. A :func:`late_inline_kernel` is compiled on
+its own, as a :func:`kernel` is, and then inlined by LLVM when a caller's module is optimized (numba's
+``forceinline``: LLVM's ``alwaysinline``): a step that a cold start compiles in a second process
+(``closed_loop.end_period``) and that costs no call at run time. An :func:`announced_entry_kernel` (the flight
+kernels) says on stderr, once per process, when its first call has to compile instead of loading from the cache;
+while that first call runs, Python's cyclic garbage collector is paused (its passes over the compiler's short-lived
+objects were about 15 % of a cold compile). With ``helped=True`` (the compiled engine's flight kernels) that compile
+hands some of the kernels it calls to a second process on the machine's other core
+(:mod:`quadmpc_env._compile_helper`).
 
 No ``fastmath``: results must be bit-identical across call sites, thread counts and both engines. Division
 follows IEEE (``error_model="numpy"``: x / 0 is inf or nan, not ``ZeroDivisionError``): every divisor of the
@@ -146,6 +149,9 @@ if DISABLE_JIT:
     def kernel(func: F) -> F:
         return func
 
+    def late_inline_kernel(func: F) -> F:
+        return func
+
     def entry_kernel(func: F) -> F:
         return func
 
@@ -171,9 +177,11 @@ else:
     class Kernel:
         """A kernel: compiled into compiled callers; callable from Python through a lazily compiled twin."""
 
-        def __init__(self, func: Callable[..., Any], inline: bool = False) -> None:
+        def __init__(self, func: Callable[..., Any], inline: bool = False, late_inline: bool = False) -> None:
             self.py_func = func
             options: dict[str, Any] = {**_OPTIONS, **_CALLEE_ONLY, **({"inline": "always"} if inline else {})}
+            if late_inline:
+                options["forceinline"] = True  # LLVM's alwaysinline: inlined when a caller's module is optimized
             self.dispatcher = numba.njit(**options)(func)
             self.targetoptions = self.dispatcher.targetoptions  # numba's inliner looks for these
             self._twin: Any = None
@@ -196,6 +204,9 @@ else:
 
     def kernel(func: F) -> F:
         return cast(F, Kernel(func))
+
+    def late_inline_kernel(func: F) -> F:
+        return cast(F, Kernel(func, late_inline=True))
 
     def inline_kernel(func: F) -> F:
         return cast(F, Kernel(func, inline=True))
@@ -229,7 +240,7 @@ else:
             timer.daemon = True
             timer.start()
             try:
-                with _collector_paused(), self._helper():
+                with _collector_paused(), self._helper(args):
                     return self.dispatcher(*args)
             finally:
                 timer.cancel()
@@ -243,12 +254,12 @@ else:
                 estimate = self.estimate_s if started() else self.alone_s
             _announce(self.what, estimate)
 
-        def _helper(self) -> contextlib.AbstractContextManager[None]:
+        def _helper(self, args: tuple[Any, ...]) -> contextlib.AbstractContextManager[None]:
             if not self.helped:
                 return contextlib.nullcontext()
             from quadmpc_env._compile_helper import helping
 
-            return helping(self.dispatcher)
+            return helping(self.dispatcher, args)
 
     _gc_lock = threading.Lock()
     _gc_pausers = [0, False]  # first calls in progress; whether the collector was enabled before the first
@@ -286,4 +297,12 @@ else:
         return wrap
 
 
-__all__ = ["COMPILE_NOTICE_AFTER", "DISABLE_JIT", "announced_entry_kernel", "entry_kernel", "inline_kernel", "kernel"]
+__all__ = [
+    "COMPILE_NOTICE_AFTER",
+    "DISABLE_JIT",
+    "announced_entry_kernel",
+    "entry_kernel",
+    "inline_kernel",
+    "kernel",
+    "late_inline_kernel",
+]

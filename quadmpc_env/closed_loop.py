@@ -27,16 +27,18 @@ solver. :func:`start_flight` sets a bundle up for a flight (its per-flight const
 The ``*_scenario`` steps are separate kernels so that a flight loop without them (the ideal flight's) does not
 contain the realism kernels at all (compiling them added 1.4-3.5 s of CPU to an ideal flight's cold start).
 
-The steps of a period are inline kernels (compiled into the flight loop); what runs once per flight
-(:func:`start_flight`, :func:`start_mpc`, :func:`finalize`) is compiled on its own and called: the flight kernel's
-own code is a third smaller, and its compile (which grows faster than its size) about 0.15 s shorter.
+The steps of a period are inline kernels (compiled into the flight loop); steps 6-7 of the ideal flight are one
+kernel, :func:`end_period`, compiled on its own (a cold start compiles it in a second process) and then inlined by
+LLVM; what runs once per flight (:func:`start_flight`, :func:`start_mpc`, :func:`finalize`) is compiled on its own
+and called: the flight kernel's own code is a third smaller, and its compile (which grows faster than its size)
+about 0.15 s shorter.
 """
 
 from __future__ import annotations
 
 import math
 
-from quadmpc_env._jit import inline_kernel, kernel
+from quadmpc_env._jit import inline_kernel, kernel, late_inline_kernel
 from quadmpc_env._layout import check_layout
 from quadmpc_env._scalar import clip
 from quadmpc_env._types import FloatArray
@@ -520,6 +522,31 @@ def record_step(w: FlightWork, k: int, n_steps: int) -> None:
             w.rec_att[k + 1, i] = w.att[i]
 
 
+@late_inline_kernel
+def end_period(
+    w: FlightWork,
+    k: int,
+    t: tuple[float, float, float, float, float, float],
+    r_next: FloatArray,
+    record: bool,
+    n_steps: int,
+) -> int:
+    """The end of an ideal control period k (steps 6-7 of the module docstring): :func:`plant_step` (``t``: the
+    period's :func:`view_trig`), :func:`measure` against ``r_next`` (the reference at t_k+1) and, with ``record``,
+    :func:`record_step`; returns the status.
+
+    A :func:`~quadmpc_env._jit.late_inline_kernel`: compiled on its own, so that a cold start compiles it in a second
+    process while the flight kernel's own process compiles the rest (``_compile_helper``; 1.1-1.4 s less to the
+    first flight on 2 cores), then inlined by LLVM into the flight loops that call it, so no call is left at run
+    time (called as a function, it made flights 6-18 % slower).
+    """
+    plant_step(w, k, t)
+    status = measure(w, r_next, k)
+    if record:
+        record_step(w, k, n_steps)
+    return status
+
+
 @kernel
 def finalize(w: FlightWork, status: int, steps: int, out: FloatArray) -> None:
     """Fill a result row (``R_*``) from the accumulators.
@@ -570,6 +597,7 @@ __all__ = [
     "count_fallbacks",
     "divergence",
     "effort",
+    "end_period",
     "finalize",
     "horizons",
     "initial_state",

@@ -40,12 +40,12 @@ from quadmpc_env.closed_loop import (
     attitude_loop,
     control_horizon,
     count_fallbacks,
+    end_period,
     finalize,
     measure,
     observe,
     observe_scenario,
     planar_qp,
-    plant_step,
     plant_step_scenario,
     record_start,
     record_step,
@@ -109,12 +109,12 @@ def _flight_kernel(
             apply_inputs(w, u1, a_phi, a_theta, a_psi)
             if realism:
                 plant_step_scenario(w, k)
+                status = measure(w, ref[k + 1], k)
+                if record:
+                    record_step(w, k, n_steps)
             else:
-                plant_step(w, k, t)
-            status = measure(w, ref[k + 1], k)
+                status = end_period(w, k, t, ref[k + 1], record, n_steps)  # plant_step, measure, record_step
             steps = k + 1
-            if record:
-                record_step(w, k, n_steps)
             if status != S_OK:
                 break
         finalize(w, status, steps, out)
@@ -123,9 +123,9 @@ def _flight_kernel(
 
 
 #: The flight kernel of the ideal flight, and of a scenario that only changes the plant's parameters.
-fly_flight = _flight_kernel(False, "the flight engine", 8, 10)  # cold compile with the helper / alone, 2 cores
+fly_flight = _flight_kernel(False, "the flight engine", 7, 10)  # cold compile with the helper / alone, 2 cores
 #: The flight kernel of a scenario with moving air, rotor dynamics or imperfect sensing (compiled when first needed).
-fly_flight_realistic = _flight_kernel(True, "the flight engine's realism (wind, rotors, sensors)", 9, 10)
+fly_flight_realistic = _flight_kernel(True, "the flight engine's realism (wind, rotors, sensors)", 12, 14)
 
 
 def flight_kernel(realistic: bool) -> Callable[[FlightWork, bool, FloatArray], None]:

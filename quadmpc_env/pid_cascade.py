@@ -59,12 +59,10 @@ from quadmpc_env.closed_loop import (
     S_OK,
     apply_inputs,
     attitude_loop,
+    end_period,
     finalize,
-    measure,
     observe,
-    plant_step,
     record_start,
-    record_step,
     start_flight,
     view_trig,
 )  # fmt: skip
@@ -292,11 +290,8 @@ def fly_cascade_flight(w: FlightWork, feedforward: float, outer: FloatArray, rec
         u1, ux, uy = position_step(w.y, t[1], t[3], ref[k], feedforward, m, g, umax, u1b, outc, outs)
         a_phi, a_theta, a_psi = attitude_loop(w, ux, uy, t)
         apply_inputs(w, u1, a_phi, a_theta, a_psi)
-        plant_step(w, k, t)
-        status = measure(w, ref[k + 1], k)
+        status = end_period(w, k, t, ref[k + 1], record, n_steps)
         steps = k + 1
-        if record:
-            record_step(w, k, n_steps)
         if status != S_OK:
             break
     finalize(w, status, steps, out)

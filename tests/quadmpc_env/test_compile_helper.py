@@ -74,7 +74,8 @@ def test_a_cold_start_loads_the_helpers_kernels_and_flies_the_same_flights(tmp_p
 def test_a_realistic_first_flight_is_helped_too(tmp_path: Path) -> None:
     """The realism kernel's cold compile (a recording fly in wind) starts the helper; every kernel of jobs() is
     loaded, by it and by the ideal kernel compiled after it in the same process, never compiled here."""
-    names = {name for name, _, _ in _compile_helper.jobs((None, None, None))}
+    names = {name for name, _, _ in _compile_helper.jobs((None, None, None), realistic=True)}
+    assert names > {name for name, _, _ in _compile_helper.jobs((None, None, None))}
     out = _cold_flight(tmp_path / "cache", helper=True, first="realistic-first")
     assert out["started"] and out["compiled"].count("fly_flight") == 2  # both kernels compiled in this process
     assert not names & set(out["compiled"]), out["compiled"]
@@ -185,7 +186,7 @@ def test_a_helper_that_cannot_be_set_up_is_stopped_and_the_compile_goes_on(monke
     monkeypatch.setattr(_compile_helper, "_started", False)
     monkeypatch.setattr(_compile_helper, "_helper", None)
     monkeypatch.setattr(_compile_helper, "enabled", lambda: True)
-    monkeypatch.setattr(_compile_helper, "jobs", lambda args: [])
+    monkeypatch.setattr(_compile_helper, "jobs", lambda args, realistic=False: [])
     monkeypatch.setattr(subprocess, "Popen", popen)
     monkeypatch.setattr(_compile_helper, "_Helper", broken)
     _compile_helper._start((1, 2, 3))  # returns: without a helper this process compiles everything
@@ -214,7 +215,7 @@ def test_only_the_first_compile_of_a_process_starts_a_helper(monkeypatch: pytest
     monkeypatch.setattr(_compile_helper, "_started", False)
     monkeypatch.setattr(_compile_helper, "_helper", None)
     monkeypatch.setattr(_compile_helper, "enabled", lambda: True)
-    monkeypatch.setattr(_compile_helper, "jobs", lambda args: [])
+    monkeypatch.setattr(_compile_helper, "jobs", lambda args, realistic=False: [])
     monkeypatch.setattr(subprocess, "Popen", lambda cmd, **kw: started.append(cmd))
     monkeypatch.setattr(_compile_helper, "_Helper", lambda proc, todo: None)
     threads = [threading.Thread(target=_compile_helper._start, args=((1, 2, 3),)) for _ in range(4)]
@@ -223,3 +224,28 @@ def test_only_the_first_compile_of_a_process_starts_a_helper(monkeypatch: pytest
     for t in threads:
         t.join()
     assert len(started) == 1 and started[0][0] == sys.executable
+
+
+def test_a_kernel_with_no_cache_index_starts_the_helper_before_numba_looks_in_the_cache(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    from types import SimpleNamespace
+
+    starts: list[tuple[Any, ...]] = []
+    monkeypatch.setattr(_compile_helper, "_started", False)
+    monkeypatch.setattr(_compile_helper, "_start", lambda types, realistic: starts.append(types))
+    index = tmp_path / "fly_flight.nbi"
+    d = SimpleNamespace(
+        _cache=SimpleNamespace(_cache_file=SimpleNamespace(_index_path=str(index))),
+        typeof_pyval=lambda a: f"type of {a!r}",
+    )
+    with _compile_helper.helping(d, (1.5, True)):
+        assert starts == [("type of 1.5", "type of True")]  # at once, before the body (the call) runs
+    index.write_bytes(b"")  # an index: the call may load from the cache, so only a compile event starts it
+    with _compile_helper.helping(d, (1.5, True)):
+        pass
+    monkeypatch.setattr(_compile_helper, "_started", True)  # a process's second compile: never
+    index.unlink()
+    with _compile_helper.helping(d, (1.5, True)):
+        pass
+    assert len(starts) == 1
