@@ -1,20 +1,21 @@
 """A second process that compiles part of the flight engine while the first flight's own process compiles the rest.
 
-A cold start (the first flight with an empty cache) is one process compiling the flight kernel: its front end,
-then, while numba types it, every kernel it calls, one after the other, then its own lowering and LLVM's work on
-the whole module. Only the callees can be compiled elsewhere, and a machine with a second core leaves it idle.
-So, when the first call of a flight kernel is going to compile (its cache has no index file yet, or numba's
-``numba:compile`` event for it fires after a cache miss), :func:`helping` starts one Python process that compiles
-the kernels of :func:`jobs` into the same disk cache, in the order the flight kernel needs them, and says on its
-standard output when each is written: the box-QP solver's active-set loop, the attitude PID step, the end of a
-flight (which takes the flight's work bundle, whose numba type the call gives), the plant's state derivative and
-the end of a control period (``closed_loop.end_period``: the plant step, the measurement and the recording, a kernel
-of its own for this). Meanwhile this process goes on with the front end and the callees it meets first; when its
-typing reaches a kernel of :func:`jobs`, it waits for the helper's word and then loads the kernel from the cache
-instead of compiling it (numba looks in its cache before compiling any new signature). On the 2-core machine of
-``quadmpc bench`` (2026-12-25) this took the cold first flight, imports included, from about 10.5 s alone to about
-7.2 s; what the helper cannot take (the solver's own body, the per-flight set-up, the flight loop's own typing,
-lowering and LLVM's optimization of the whole module, about 5 s) stays in this process.
+A cold start (the first flight with an empty cache) is one process compiling the flight kernel: its front end, then,
+while numba types it, every kernel it calls, one after the other, then its own lowering and LLVM's work on the whole
+module. Only the callees can be compiled elsewhere, and a machine with a second core leaves it idle. So, when the
+first call of a flight kernel is going to compile (its cache has no index file yet, or numba's ``numba:compile``
+event for it fires after a cache miss), :func:`helping` starts one Python process that compiles the kernels of
+:func:`jobs` into the same disk cache, in the order the flight kernel needs them, and says on its standard output
+when each is written: the box-QP solver's active-set loop, the attitude PID step, the end of a flight (which takes
+the flight's work bundle, whose numba type the call gives), the plant's state derivative and the end of a control
+period (``closed_loop.end_period``: the plant step, the measurement and the recording, a kernel of its own for this;
+for the realism kernel also the PID and prediction-matrix set-up and the scenario's plant step). Meanwhile this
+process goes on with the front end and the callees it meets first; when its typing reaches a kernel of :func:`jobs`,
+it waits for the helper's word and then loads the kernel from the cache instead of compiling it (numba looks in its
+cache before compiling any new signature). On the 2-core machine of ``quadmpc bench`` (2026-12-25) this took the
+cold first flight, imports included, from about 10.8 s alone to about 7.2 s; what the helper cannot take (the
+solver's own body, the per-flight set-up, the flight loop's own typing, lowering and LLVM's optimization of the
+whole module, about 5 s) stays in this process.
 
 Nothing depends on the helper: if it cannot start, fails or is late (:data:`WAIT_LIMIT_S` after its start, once
 for all its kernels), or if a kernel's signature here no longer matches the one the flight kernel asks for, this
@@ -22,8 +23,7 @@ process compiles the kernel itself, as it would without a helper; a cached kerne
 whichever process wrote it. When the first flight's compile ends, a helper still running is stopped. The
 signatures are written out (:func:`jobs`); a test compiles the flight kernel cold with the helper and checks that
 this process compiled none of them and flies the same flights. (The realism kernel's compile has the helper
-compile the PID and prediction-matrix set-up first, and the two kernels only the ideal flight's calls last, for the
-process's later ideal flights.)
+compile the two kernels only the ideal flight's calls last, for the process's later ideal flights.)
 
 The helper is used only for a process's first compile, with more than one core this process may run on, in a
 process that is not itself a worker of this project's executors (``multiprocessing`` pools and Ray tasks switch
@@ -68,26 +68,32 @@ def jobs(flight_args: tuple[Any, ...], realistic: bool = False) -> list[tuple[st
     The order is the one the flight kernels need them in: the box-QP solver's active-set loop (the flight kernel's
     process compiles the solver's own body meanwhile, which calls it), the attitude PID step and the end of a
     flight, which the realism kernel needs too, then the plant's state derivative and the end of a control period
-    (``closed_loop.end_period``), which only the ideal flight's kernel calls. The PID and prediction-matrix set-up
-    come first for the ``realistic`` kernel's compile (whose longer front end gives the helper time to have them
-    when its typing needs them) and are left to the ideal kernel's own process (which needs them sooner)."""
+    (``closed_loop.end_period``), which only the ideal flight's kernel calls. For the ``realistic`` kernel's compile
+    the PID and prediction-matrix set-up come first (its longer front end gives the helper time to have them when
+    its typing needs them; the ideal kernel's own process needs them sooner, and compiles them itself) and the
+    scenario's plant step (``realism.scenario_plant_step``) after the PID step."""
     from numba.core import types
 
-    from quadmpc_env import boxqp, closed_loop, model, mpc, pid
+    from quadmpc_env import boxqp, closed_loop, model, mpc, pid, realism
     from quadmpc_env.work import FlightWork
 
     f8, i8 = types.float64, types.int64
     a1, a2, a3, ia1 = f8[::1], f8[:, ::1], f8[:, :, ::1], i8[::1]
     trig = types.UniTuple(f8, 6)  # type: ignore[no-untyped-call]  # model.euler_trig's
     work, record, out = flight_args
-    ref_row = None if work is None else work.types[FlightWork._fields.index("ref")].copy(ndim=1)  # ref[k + 1]
+    field = {} if work is None else dict(zip(FlightWork._fields, work.types, strict=True))  # the bundle's arrays
+    ref_row = None if work is None else field["ref"].copy(ndim=1)  # ref[k + 1]
+    plant_args = (*(field.get(f) for f in ("x", "u", "ua", "plant", "ctrl", "scn", "wind", "rk")), f8, i8, i8)
     set_up = [
         ("pid_coefficients", pid.pid_coefficients, (f8, f8, f8, f8, f8, a1)),
         ("prediction_matrices", mpc.prediction_matrices, (i8, i8, f8, f8, f8, f8, f8, a2, a2, a2)),
     ]
-    return (set_up if realistic else []) + [
+    scenario_plant = [("scenario_plant_step", realism.scenario_plant_step, plant_args)]
+    return [
+        *(set_up if realistic else []),
         ("active_set", boxqp.active_set, (a2, a1, a1, a1, a1, a2, a3, ia1)),
         ("pid_step", pid.pid_step, (a1, a1, f8)),
+        *(scenario_plant if realistic else []),
         ("finalize", closed_loop.finalize, (work, i8, i8, out)),
         ("state_derivative", model.state_derivative, (a1, trig, a1, f8, a1, a1)),
         ("end_period", closed_loop.end_period, (work, i8, trig, ref_row, record, i8)),

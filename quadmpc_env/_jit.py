@@ -26,12 +26,12 @@ Python entry point and cached. An :func:`inline_kernel` (the small steps of a co
 compiled callers by numba itself, so it costs no compilation of its own. A :func:`late_inline_kernel` is compiled on
 its own, as a :func:`kernel` is, and then inlined by LLVM when a caller's module is optimized (numba's
 ``forceinline``: LLVM's ``alwaysinline``): a step that a cold start compiles in a second process
-(``closed_loop.end_period``) and that costs no call at run time. An :func:`announced_entry_kernel` (the flight
-kernels) says on stderr, once per process, when its first call has to compile instead of loading from the cache;
-while that first call runs, Python's cyclic garbage collector is paused (its passes over the compiler's short-lived
-objects were about 15 % of a cold compile). With ``helped=True`` (the compiled engine's flight kernels) that compile
-hands some of the kernels it calls to a second process on the machine's other core
-(:mod:`quadmpc_env._compile_helper`).
+(``closed_loop.end_period``, ``realism.scenario_plant_step``) and that costs no call at run time. An
+:func:`announced_entry_kernel` (the flight kernels) says on stderr, once per process, when its first call has to
+compile instead of loading from the cache; while that first call runs, Python's cyclic garbage collector is paused
+(its passes over the compiler's short-lived objects were about 15 % of a cold compile). With ``helped=True`` (the
+compiled engine's flight kernels) that compile hands some of the kernels it calls to a second process on the
+machine's other core (:mod:`quadmpc_env._compile_helper`).
 
 No ``fastmath``: results must be bit-identical across call sites, thread counts and both engines. Division
 follows IEEE (``error_model="numpy"``: x / 0 is inf or nan, not ``ZeroDivisionError``): every divisor of the

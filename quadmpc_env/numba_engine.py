@@ -125,7 +125,7 @@ def _flight_kernel(
 #: The flight kernel of the ideal flight, and of a scenario that only changes the plant's parameters.
 fly_flight = _flight_kernel(False, "the flight engine", 7, 10)  # cold compile with the helper / alone, 2 cores
 #: The flight kernel of a scenario with moving air, rotor dynamics or imperfect sensing (compiled when first needed).
-fly_flight_realistic = _flight_kernel(True, "the flight engine's realism (wind, rotors, sensors)", 12, 14)
+fly_flight_realistic = _flight_kernel(True, "the flight engine's realism (wind, rotors, sensors)", 8, 11)
 
 
 def flight_kernel(realistic: bool) -> Callable[[FlightWork, bool, FloatArray], None]:

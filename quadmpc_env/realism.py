@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadmpc_env._jit import inline_kernel
+from quadmpc_env._jit import inline_kernel, late_inline_kernel
 from quadmpc_env._layout import check_layout
 from quadmpc_env._scalar import clip
 from quadmpc_env._types import FloatArray
@@ -204,7 +204,7 @@ def _lag(c: float, o: float, lo: float, hi: float, e: float, a1: float, a2: floa
     return end, c + d * a1, c * c + 2.0 * c * d * a1 + d * d * a2
 
 
-@inline_kernel
+@late_inline_kernel
 def scenario_plant_step(
     x: FloatArray,
     u: FloatArray,
@@ -223,10 +223,11 @@ def scenario_plant_step(
     controllers' model ``ctrl``, the packed settings ``scn``, the realized ``wind``, the RK4 scratch ``rk``; the
     inputs the plant gets at the end of the period go to ``ua``.
 
-    Inlined into the flight loop: as a kernel of its own its call (about 60 words of exploded array arguments,
-    and the loop's live values spilled around it) cost more than its physics (``bench.realism()``: realistic
-    1.40-1.49x a nominal step with the call, 1.25-1.30x inlined, on a loaded 2-core machine), for about 1 s
-    more CPU in the realism kernel's cold compile.
+    A :func:`~quadmpc_env._jit.late_inline_kernel`: compiled on its own (a cold start compiles it in a second
+    process, ``_compile_helper``), then inlined into the flight loop by LLVM. Called as a function, its call (about
+    60 words of exploded array arguments, and the loop's live values spilled around it) cost more than its physics
+    (``bench.realism()``: realistic 1.40-1.49x a nominal step with the call, 1.25-1.30x inlined, on a loaded 2-core
+    machine).
     """
     h = dt / n
     rotors = scn[X_ROTORS] != 0.0
