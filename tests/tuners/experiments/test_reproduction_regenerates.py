@@ -7,12 +7,18 @@ from pathlib import Path
 
 import pytest
 
+from quadmpc_env.bench import numpy_avx512
 from tuners.experiments.protocol import PAPER_BUDGET, RunSpec, run_one
 
 RUNS = Path(__file__).resolve().parents[3] / "results" / "reproduction" / "runs.csv"
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(
+    not numpy_avx512(),
+    reason="the committed runs were written where numpy runs its AVX-512 sin/cos/exp/log kernels; with the C "
+    "library's a tuning run can take another path (docs/experiments.md, tests/cross_machine.py)",
+)
 def test_a_committed_run_regenerates_exactly(tmp_path: Path) -> None:
     """GA on spiral, seed 0 (about a minute): best fitness and its complex-helical transfer flight, exactly."""
     with open(RUNS, newline="") as fh:
