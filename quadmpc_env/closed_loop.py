@@ -547,6 +547,18 @@ def end_period(
     return status
 
 
+@inline_kernel
+def end_period_scenario(w: FlightWork, k: int, r_next: FloatArray, record: bool, n_steps: int) -> int:
+    """:func:`end_period` under a scenario: :func:`plant_step_scenario`, :func:`measure` against ``r_next`` and,
+    with ``record``, :func:`record_step`; returns the status. Inline: its flight kernel is compiled in one piece
+    (its own cold start has the scenario's plant step compiled in the second process instead)."""
+    plant_step_scenario(w, k)
+    status = measure(w, r_next, k)
+    if record:
+        record_step(w, k, n_steps)
+    return status
+
+
 @kernel
 def finalize(w: FlightWork, status: int, steps: int, out: FloatArray) -> None:
     """Fill a result row (``R_*``) from the accumulators.
@@ -598,6 +610,7 @@ __all__ = [
     "divergence",
     "effort",
     "end_period",
+    "end_period_scenario",
     "finalize",
     "horizons",
     "initial_state",

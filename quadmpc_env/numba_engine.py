@@ -41,14 +41,12 @@ from quadmpc_env.closed_loop import (
     control_horizon,
     count_fallbacks,
     end_period,
+    end_period_scenario,
     finalize,
-    measure,
     observe,
     observe_scenario,
     planar_qp,
-    plant_step_scenario,
     record_start,
-    record_step,
     start_flight,
     start_mpc,
     thrust,
@@ -108,10 +106,7 @@ def _flight_kernel(
             a_phi, a_theta, a_psi = attitude_loop(w, qxy[0, V_X, 0] + uxr, qxy[1, V_X, 0] + uyr, t)
             apply_inputs(w, u1, a_phi, a_theta, a_psi)
             if realism:
-                plant_step_scenario(w, k)
-                status = measure(w, ref[k + 1], k)
-                if record:
-                    record_step(w, k, n_steps)
+                status = end_period_scenario(w, k, ref[k + 1], record, n_steps)
             else:
                 status = end_period(w, k, t, ref[k + 1], record, n_steps)  # plant_step, measure, record_step
             steps = k + 1

@@ -29,13 +29,11 @@ from quadmpc_env.closed_loop import (
     attitude_loop,
     control_horizon,
     count_fallbacks,
+    end_period_scenario,
     finalize,
-    measure,
     observe_scenario,
     planar_qp,
-    plant_step_scenario,
     record_start,
-    record_step,
     start_flight,
     start_mpc,
     thrust,
@@ -132,11 +130,7 @@ def _end_period(w: FlightWork, k: int, u1: float, uxr: float, uyr: float, failed
     count_fallbacks(w, -1 if failed > 0 else 1, -1 if failed > 1 else 1, -1 if failed > 2 else 1)
     a_phi, a_theta, a_psi = attitude_loop(w, w.qp[QP_X, V_X, 0] + uxr, w.qp[QP_Y, V_X, 0] + uyr, view_trig(w))
     apply_inputs(w, u1, a_phi, a_theta, a_psi)
-    plant_step_scenario(w, k)
-    status = measure(w, w.ref[k + 1], k)
-    if record:
-        record_step(w, k, int(w.cfg[C_NSTEPS]))
-    return status
+    return end_period_scenario(w, k, w.ref[k + 1], record, int(w.cfg[C_NSTEPS]))
 
 
 @announced_entry_kernel("the OSQP engine's compiled steps")
